@@ -1,0 +1,468 @@
+"""The finite symbolic model Sigma_D: grid, successor sets, reward bounds, terminal cells.
+
+``abstract(model, ...)`` bounds the image of every (cell, input cell) pair with one of the
+over-approximations below, turns each bound into the set of partition cells it meets, and
+stores the relation as an int32 CSR array. Two pseudo-successors are stored after the cells of
+a pair: ``n_cells`` (OUTSIDE, the successor box leaves the state box or the map is undefined
+somewhere on the pair) and ``n_cells + 1`` (GOAL, part of the successor box lies in the goal
+beyond the state box). ``successors`` reports them as :data:`certq.OUTSIDE` and
+:data:`certq.GOAL`. Treatments of goal, avoid and leaving are described in
+docs/abstraction.md; they keep Theorem 3 true.
+
+Methods (all sound; they differ in tightness):
+
+* ``"jacobian"`` (default): per-dimension radii r_i = sum_j sup|df_i/dx_j| h_j
+  + sum_k sup|df_i/du_k| w_k around an enclosure of f(centre, input centre);
+* ``"interval"``: the natural interval image of the pair's box;
+* ``"hybrid"``: the intersection of the two boxes above;
+* ``"lipschitz"``: the paper's ball f(s_c, a_c) + (L_fx eta + L_fu mu) B in the infinity
+  norm, with global constants bounded over the whole domain (or given);
+* ``"local-lipschitz"``: the same ball with the constants bounded cell by cell.
+
+Where a component of f may jump on a pair (an undecided comparison, if_else, floor, ...) the
+mean-value bounds do not hold, and that component falls back to its interval image.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from certq.grid import GOAL, OUTSIDE, Grid, InputSet, box_inside, box_meets
+from certq.inclusion import (GridBounds, bound_on_grid, differentiable_form, may_be_undefined,
+                             may_jump)
+from certq.interval import down, up
+from certq.model import Model
+
+METHODS = ("jacobian", "interval", "hybrid", "lipschitz", "local-lipschitz")
+_CHUNK_PAIRS = 1 << 18
+_CHUNK_TRANSITIONS = 1 << 22
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass(eq=False)
+class Abstraction:
+    """Sigma_D: cells, input cells, the transition relation and the reward bounds."""
+
+    model: Model
+    grid: Grid
+    inputs: InputSet
+    method: str
+    indptr: np.ndarray  # (n_cells * n_inputs + 1,), pair p = cell * n_inputs + input
+    indices: np.ndarray  # int32 successor ids; n_cells = OUTSIDE, n_cells + 1 = GOAL
+    g_low: np.ndarray  # (n_cells, n_inputs)
+    g_high: np.ndarray
+    goal_inside: np.ndarray  # (n_cells,) cell lies in the goal box
+    goal_meets: np.ndarray  # cell meets the goal box
+    avoid_inside: np.ndarray  # cell lies in one avoid box
+    avoid_meets: np.ndarray  # cell meets some avoid box
+    lipschitz: tuple[float, float] | None = None  # (L_fx, L_fu) used by the ball methods
+    build_seconds: float = 0.0
+    info: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def n_cells(self) -> int:
+        return self.grid.size
+
+    @property
+    def n_inputs(self) -> int:
+        return self.inputs.size
+
+    @property
+    def n_pairs(self) -> int:
+        return self.n_cells * self.n_inputs
+
+    @property
+    def n_transitions(self) -> int:
+        """Stored successor entries, pseudo-successors included."""
+        return int(self.indices.size)
+
+    @property
+    def nbytes(self) -> int:
+        """Memory of the stored relation (indptr and indices)."""
+        return int(self.indptr.nbytes + self.indices.nbytes)
+
+    @property
+    def counts(self) -> np.ndarray:
+        """Number of stored successors of each pair, (n_cells, n_inputs)."""
+        return np.diff(self.indptr).reshape(self.n_cells, self.n_inputs)
+
+    @property
+    def terminal(self) -> np.ndarray:
+        """Cells whose every point is terminal (inside the goal or an avoid box)."""
+        return self.goal_inside | self.avoid_inside
+
+    @property
+    def enabled(self) -> np.ndarray:
+        """(n_cells, n_inputs): pairs none of whose successors is OUTSIDE."""
+        where = np.flatnonzero(self.indices == self.n_cells)
+        pairs = np.searchsorted(self.indptr, where, side="right") - 1
+        leaves = np.zeros(self.n_pairs, bool)
+        leaves[pairs] = True
+        return ~leaves.reshape(self.n_cells, self.n_inputs)
+
+    # ----------------------------------------------------------------- lookup
+    def cell_of(self, X: np.ndarray) -> np.ndarray:
+        return self.grid.cell_of(X)
+
+    def cell_bounds(self, S: object) -> tuple[np.ndarray, np.ndarray]:
+        return self.grid.cell_bounds(S)
+
+    def input_of(self, U: np.ndarray) -> np.ndarray:
+        return self.inputs.input_of(U)
+
+    def input_bounds(self, A: object) -> tuple[np.ndarray, np.ndarray]:
+        return self.inputs.bounds(A)
+
+    def successors(self, s: int, a: int) -> np.ndarray:
+        """Successor cell ids of the pair (s, a); OUTSIDE and GOAL for the pseudo-successors."""
+        s, a = int(s), int(a)
+        if not (0 <= s < self.n_cells and 0 <= a < self.n_inputs):
+            raise IndexError(f"pair ({s}, {a}) outside [0, {self.n_cells}) x [0, {self.n_inputs})")
+        p = s * self.n_inputs + a
+        out = self.indices[self.indptr[p]:self.indptr[p + 1]].astype(np.int64)
+        out[out == self.n_cells] = OUTSIDE
+        out[out == self.n_cells + 1] = GOAL
+        return out
+
+    @property
+    def reward_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.g_low, self.g_high
+
+    @cached_property
+    def digest(self) -> str:
+        """A hash of everything that defines the abstraction, for matching saved solutions."""
+        h = hashlib.sha256()
+        for arr in (self.indptr, self.indices, self.g_low, self.g_high, self.goal_inside,
+                    self.goal_meets, self.avoid_inside, self.avoid_meets, self.inputs.lo,
+                    self.inputs.hi, *self.grid.edges):
+            h.update(np.ascontiguousarray(arr).tobytes())
+        h.update(f"{self.model.name}|{self.method}".encode())
+        return h.hexdigest()[:20]
+
+    def __repr__(self) -> str:
+        return (f"Abstraction({self.model.name!r}, cells={self.grid.shape}, "
+                f"inputs={self.n_inputs}, method={self.method!r}, "
+                f"transitions={self.n_transitions}, {self.nbytes / 2**20:.1f} MiB)")
+
+
+# ---------------------------------------------------------------------------- building
+def _axes(model: Model) -> list[ca.SX]:
+    return [model.x[k] for k in range(model.n)] + [model.u]
+
+
+def _broadcast_shape(k: int, ndim: int, size: int) -> tuple[int, ...]:
+    return tuple(size if i == k else 1 for i in range(ndim))
+
+
+def _magnitude(b: GridBounds, i: int, j: int) -> np.ndarray:
+    lo, hi = b.entry(i, j)
+    return np.maximum(np.abs(lo), np.abs(hi))
+
+
+def _scaled_sum(terms: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """sum of magnitude * width, rounded up; a zero width contributes zero even next to inf."""
+    total = np.zeros(())
+    for mag, width in terms:
+        with np.errstate(invalid="ignore", over="ignore"):
+            total = up(total + np.where(width == 0, 0.0, up(mag * width)))
+    return total
+
+
+def _half_widths(grid: Grid, inputs: InputSet) -> list[np.ndarray]:
+    """Per variable, its half-widths shaped to broadcast over (K_0, ..., K_{n-1}, n_inputs)."""
+    nd = grid.dim + 1
+    out = [h.reshape(_broadcast_shape(k, nd, grid.shape[k])) for k, h in
+           enumerate(grid.half_widths)]
+    for j in range(inputs.dim):
+        out.append(inputs.half_widths[:, j].reshape(_broadcast_shape(grid.dim, nd, inputs.size)))
+    return out
+
+
+def _successor_boxes(model: Model, grid: Grid, inputs: InputSet, method: str,
+                     lipschitz: tuple[float, float] | None):
+    """Per state dimension, (lo, hi) arrays over the full pair grid, and the undefined mask."""
+    axes = _axes(model)
+    boxes = [grid.axis_boxes(k) for k in range(grid.dim)] + [(inputs.lo, inputs.hi)]
+    centre_boxes = [(c[:, None], c[:, None]) for c in grid.centres] + \
+        [(inputs.centres, inputs.centres)]
+    f = model.next_state
+    z = ca.vertcat(model.x, model.u)
+    full = grid.shape + (inputs.size,)
+    n = model.n
+    widths = _half_widths(grid, inputs)
+    need_image = method in ("interval", "hybrid") or may_jump(f, z) or may_be_undefined(f, z)
+    image = bound_on_grid(f, axes, boxes, "dynamics") if need_image else None
+    info: dict = {}
+    lo_out, hi_out = [], []
+    undefined = np.zeros(full, bool)
+    if image is not None:
+        for i in range(n):
+            undefined |= image.flags(i)[1]
+    if method != "interval":
+        centre = bound_on_grid(f, axes, centre_boxes, "dynamics")
+        jac = None
+        if method != "lipschitz" or lipschitz is None:
+            jac = bound_on_grid(ca.jacobian(differentiable_form(f, z), z), axes, boxes,
+                               "dynamics Jacobian")
+        radii: list[np.ndarray]
+        if method in ("jacobian", "hybrid"):
+            radii = [_scaled_sum([(_magnitude(jac, i, j), widths[j]) for j in range(z.numel())])
+                     for i in range(n)]
+        else:
+            if jac is not None:
+                lfx = _row_sum_max(jac, n, range(n))
+                lfu = _row_sum_max(jac, n, range(n, z.numel()))
+            if method == "lipschitz":
+                if lipschitz is None:
+                    lfx, lfu = np.max(lfx), np.max(lfu)
+                else:
+                    lfx, lfu = (np.float64(v) for v in lipschitz)
+                info["lipschitz"] = (float(lfx), float(lfu))
+            eta = np.max([np.max(h) for h in grid.half_widths])
+            mu = np.max(inputs.half_widths) if inputs.half_widths.size else 0.0
+            info["eta"], info["mu"] = float(eta), float(mu)
+            r = _scaled_sum([(lfx, np.float64(eta)), (lfu, np.float64(mu))])
+            radii = [r] * n
+        for i in range(n):
+            c_lo, c_hi = centre.entry(i)
+            with np.errstate(invalid="ignore"):
+                lo = down(c_lo - radii[i])
+                hi = up(c_hi + radii[i])
+            undefined |= centre.flags(i)[1]
+            lo_out.append(np.broadcast_to(lo, full))
+            hi_out.append(np.broadcast_to(hi, full))
+    for i in range(n):
+        if image is None:
+            continue
+        i_lo, i_hi = image.entry(i)
+        jump = image.flags(i)[0]
+        if method == "interval":
+            lo_out.append(np.broadcast_to(i_lo, full))
+            hi_out.append(np.broadcast_to(i_hi, full))
+            continue
+        use_image = np.broadcast_to(jump, full)
+        lo, hi = lo_out[i], hi_out[i]
+        if method == "hybrid":
+            lo, hi = np.maximum(lo, i_lo), np.minimum(hi, i_hi)
+        lo_out[i] = np.where(use_image, i_lo, lo)
+        hi_out[i] = np.where(use_image, i_hi, hi)
+    lo_out = [np.nan_to_num(np.broadcast_to(a, full), nan=-np.inf) for a in lo_out]
+    hi_out = [np.nan_to_num(np.broadcast_to(a, full), nan=np.inf) for a in hi_out]
+    return lo_out, hi_out, undefined, info
+
+
+def _row_sum_max(jac: GridBounds, n: int, cols: range) -> np.ndarray:
+    """Per pair, the infinity norm bound max_i sum_j sup|J_ij| over the given columns."""
+    best = np.zeros(())
+    for i in range(n):
+        row = np.zeros(())
+        for j in cols:
+            row = up(row + _magnitude(jac, i, j))
+        best = np.maximum(best, row)
+    return best
+
+
+def _terminal_cells(model: Model, grid: Grid):
+    """Per cell: inside/meets the goal, inside one/meets some avoid box."""
+    def per_axis(box, test):
+        out = np.ones(grid.shape, bool)
+        for k in range(grid.dim):
+            lo, hi = grid.axis_boxes(k)
+            t = test(lo, hi, (box[0][k:k + 1], box[1][k:k + 1]))
+            out &= t.reshape(_broadcast_shape(k, grid.dim, grid.shape[k]))
+        return out.reshape(-1)
+
+    none = np.zeros(grid.size, bool)
+    goal_inside = per_axis(model.goal, box_inside) if model.goal is not None else none
+    goal_meets = per_axis(model.goal, box_meets) if model.goal is not None else none
+    avoid_inside, avoid_meets = none.copy(), none.copy()
+    for b in model.avoid:
+        avoid_inside |= per_axis(b, box_inside)
+        avoid_meets |= per_axis(b, box_meets)
+    return goal_inside, goal_meets, avoid_inside, avoid_meets
+
+
+def _overflow(lo: list[np.ndarray], hi: list[np.ndarray], state: tuple, goal: tuple | None):
+    """Whether part of a successor box leaves the state box outside the goal, or meets the goal."""
+    n = len(lo)
+    s_lo, s_hi = state
+    leaves = np.zeros(lo[0].shape, bool)
+    reaches_goal = np.zeros(lo[0].shape, bool)
+    for k in range(n):
+        for side in (0, 1):
+            over = lo[k] < s_lo[k] if side == 0 else hi[k] > s_hi[k]
+            if not over.any():
+                continue
+            if goal is None:
+                leaves |= over
+                continue
+            g_lo, g_hi = goal
+            # The slab of the box beyond the state box in dimension k, on this side.
+            k_lo = lo[k] if side == 0 else np.maximum(lo[k], s_hi[k])
+            k_hi = np.minimum(hi[k], s_lo[k]) if side == 0 else hi[k]
+            inside = (k_lo >= g_lo[k]) & (k_hi <= g_hi[k])
+            meets = (k_lo <= g_hi[k]) & (k_hi >= g_lo[k])
+            for i in range(n):
+                if i != k:
+                    inside &= (lo[i] >= g_lo[i]) & (hi[i] <= g_hi[i])
+                    meets &= (lo[i] <= g_hi[i]) & (hi[i] >= g_lo[i])
+            leaves |= over & ~inside
+            reaches_goal |= over & meets
+    return leaves, reaches_goal
+
+
+def _expand(grid: Grid, first: list[np.ndarray], span: list[np.ndarray], n_in: np.ndarray,
+            out_marker: np.ndarray, goal_marker: np.ndarray, indptr: np.ndarray,
+            indices: np.ndarray, p0: int) -> None:
+    """Write the successor ids of a chunk of pairs starting at pair p0 into ``indices``,
+    in pieces of at most about ``_CHUNK_TRANSITIONS`` entries to bound temporary memory."""
+    cum = np.cumsum(n_in)
+    cuts = np.searchsorted(cum, np.arange(_CHUNK_TRANSITIONS, int(cum[-1]) if cum.size else 0,
+                                          _CHUNK_TRANSITIONS), side="left")
+    bounds = np.unique(np.concatenate([[0], cuts + 1, [n_in.size]]).clip(0, n_in.size))
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        sl = slice(int(a), int(b))
+        _expand_piece(grid, [f[sl] for f in first], [s[sl] for s in span], n_in[sl],
+                      out_marker[sl], goal_marker[sl], indptr, indices, p0 + int(a))
+
+
+def _expand_piece(grid: Grid, first: list[np.ndarray], span: list[np.ndarray],
+                  n_in: np.ndarray, out_marker: np.ndarray, goal_marker: np.ndarray,
+                  indptr: np.ndarray, indices: np.ndarray, p0: int) -> None:
+    starts = indptr[p0:p0 + n_in.size]
+    total = int(n_in.sum())
+    if total:
+        pair = np.repeat(np.arange(n_in.size), n_in)
+        offset = np.arange(total, dtype=np.int64) - np.repeat(np.cumsum(n_in) - n_in, n_in)
+        pos = starts[pair] + offset
+        flat = np.zeros(total, np.int64)
+        stride = 1
+        for k in reversed(range(grid.dim)):
+            sp = span[k][pair]
+            flat += (first[k][pair] + offset % sp) * stride
+            offset //= sp
+            stride *= grid.shape[k]
+        indices[pos] = flat
+    n_cells = grid.size
+    indices[(starts + n_in)[out_marker]] = n_cells
+    indices[(starts + n_in + out_marker)[goal_marker]] = n_cells + 1
+
+
+def abstract(model: Model, cells: object = None, *, eta: object = None, inputs: object = None,
+             mu: object = None, input_values: object = None, method: str = "jacobian",
+             lipschitz: tuple[float, float] | None = None,
+             memory_limit: int | None = None, progress: Progress | None = None) -> Abstraction:
+    """Build Sigma_D for a model.
+
+    Args:
+        cells / eta: cells per state dimension, or the largest cell widths.
+        inputs / mu / input_values: input cells per input dimension, their largest widths,
+            or a finite list of input values (shape (k, m)).
+        method: one of ``METHODS`` (see the module docstring).
+        lipschitz: ``(L_fx, L_fu)`` for ``method="lipschitz"``, trusted as given; by default
+            they are bounded from interval Jacobians over the whole domain.
+        memory_limit: bytes the stored relation may take; by default half the machine's
+            memory. A larger relation is refused with the estimate, before it is allocated.
+        progress: called as ``progress(done, total)`` with pair counts while building.
+    """
+    if not isinstance(model, Model):
+        raise TypeError(f"model must be a certq.Model, got {type(model).__name__}")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if lipschitz is not None:
+        if method != "lipschitz":
+            raise ValueError("lipschitz= is only used by method='lipschitz'")
+        if len(lipschitz) != 2 or not all(np.isfinite(v) and v >= 0 for v in lipschitz):
+            raise ValueError(f"lipschitz must be two finite non-negative numbers, got {lipschitz!r}")
+    t0 = time.perf_counter()
+    grid = Grid(*model.state_bounds, cells, eta)
+    inp = InputSet(*model.input_bounds, inputs, mu, input_values)
+    goal_inside, goal_meets, avoid_inside, avoid_meets = _terminal_cells(model, grid)
+    terminal = (goal_inside | avoid_inside)
+
+    reward = bound_on_grid(model.reward, _axes(model),
+                           [grid.axis_boxes(k) for k in range(grid.dim)] + [(inp.lo, inp.hi)],
+                           "reward")
+    full = grid.shape + (inp.size,)
+    g_lo, g_hi = (np.broadcast_to(a, full).reshape(grid.size, inp.size).copy()
+                  for a in reward.entry(0))
+    bad_reward = np.broadcast_to(reward.flags(0)[1], full).reshape(grid.size, inp.size)
+    g_lo[bad_reward], g_hi[bad_reward] = -np.inf, np.inf
+
+    lo, hi, undefined, info = _successor_boxes(model, grid, inp, method, lipschitz)
+    n_pairs = grid.size * inp.size
+    flat_lo = [a.reshape(n_pairs) for a in lo]
+    flat_hi = [a.reshape(n_pairs) for a in hi]
+    undefined = undefined.reshape(n_pairs)
+    live = ~np.repeat(terminal, inp.size)
+
+    # First pass: successor counts, to size the CSR arrays exactly.
+    chunks = range(0, n_pairs, _CHUNK_PAIRS)
+    parts = []
+    for p0 in chunks:
+        sl = slice(p0, min(p0 + _CHUNK_PAIRS, n_pairs))
+        parts.append(_chunk_ranges(grid, model, [a[sl] for a in flat_lo], [a[sl] for a in flat_hi],
+                                   undefined[sl], live[sl]))
+    counts = np.concatenate([c[2] + c[3] + c[4] for c in parts])
+    total = int(counts.sum())
+    index_type = np.int32 if total < 2**31 - 1 else np.int64
+    need = total * 4 + (n_pairs + 1) * np.dtype(index_type).itemsize
+    limit = memory_limit if memory_limit is not None else _default_memory_limit()
+    if need > limit:
+        raise MemoryError(
+            f"the {method!r} abstraction of {model.name!r} on {grid.shape} cells x {inp.size} "
+            f"inputs would store {total:,} transitions ({need / 2**30:.2f} GiB), over the limit "
+            f"of {limit / 2**30:.2f} GiB; use fewer cells or a tighter method")
+    indptr = np.zeros(n_pairs + 1, index_type)
+    np.cumsum(counts, out=indptr[1:])
+    indices = np.empty(total, np.int32)
+    for p0, (first, span, n_in, out_m, goal_m) in zip(chunks, parts):
+        _expand(grid, first, span, n_in, out_m, goal_m, indptr, indices, p0)
+        if progress is not None:
+            progress(min(p0 + _CHUNK_PAIRS, n_pairs), n_pairs)
+    return Abstraction(model=model, grid=grid, inputs=inp, method=method, indptr=indptr,
+                       indices=indices, g_low=g_lo, g_high=g_hi, goal_inside=goal_inside,
+                       goal_meets=goal_meets, avoid_inside=avoid_inside,
+                       avoid_meets=avoid_meets, lipschitz=info.get("lipschitz"),
+                       build_seconds=time.perf_counter() - t0, info=info)
+
+
+def _default_memory_limit() -> int:
+    """Half of the machine's physical memory."""
+    import os
+
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
+    except (ValueError, OSError, AttributeError):
+        return 4 * 2**30
+
+
+def _chunk_ranges(grid: Grid, model: Model, lo: list[np.ndarray], hi: list[np.ndarray],
+                  undefined: np.ndarray, live: np.ndarray):
+    """Per pair of a chunk: first cell and span per axis, in-box count, the two markers."""
+    s_lo, s_hi = model.state_bounds
+    leaves, reaches_goal = _overflow(lo, hi, (s_lo, s_hi), model.goal)
+    leaves |= undefined
+    empty = np.zeros(live.shape, bool)
+    first, span = [], []
+    for k in range(grid.dim):
+        c_lo = np.maximum(lo[k], s_lo[k])
+        c_hi = np.minimum(hi[k], s_hi[k])
+        empty |= c_lo > c_hi
+        f, l = grid.index_range(c_lo, c_hi, k)
+        first.append(f)
+        span.append(l - f + 1)
+    n_in = np.ones(live.shape, np.int64)
+    for sp in span:
+        n_in *= sp
+    n_in[empty | ~live] = 0
+    return first, span, n_in, leaves & live, reaches_goal & live

@@ -1,0 +1,196 @@
+"""Uniform grids of state cells and finite sets of input cells.
+
+Cells are closed boxes between consecutive edges. For the lookup of the cell that holds a
+point they act as a partition: every cell is half-open ``[e_k, e_{k+1})`` except the last in
+each dimension, which is closed. Both readings are used consistently (see docs/abstraction.md):
+bounds over a cell are taken over its closed box, and successor cells are the partition cells
+that meet a successor box, which is all that the cell lookup can return.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from certq.interval import up
+
+OUTSIDE = -1
+"""Successor id and cell id for 'outside the state box' (and for points that are not real)."""
+GOAL = -2
+"""Successor id for 'in the goal, beyond the state box'."""
+
+
+def _counts(lo: np.ndarray, hi: np.ndarray, counts: object, widths: object, what: str,
+            count_name: str, width_name: str) -> np.ndarray:
+    if (counts is None) == (widths is None):
+        raise ValueError(f"give exactly one of {count_name}= and {width_name}= for the {what}")
+    dim = lo.size
+    if counts is not None:
+        c = np.atleast_1d(np.asarray(counts))
+        if c.size == 1 and dim > 1:
+            c = np.full(dim, c.item())
+        if c.shape != (dim,) or c.dtype.kind not in "iu" or np.any(c < 1):
+            raise ValueError(f"{count_name} must be {dim} positive integers, got {counts!r}")
+        return c.astype(np.int64)
+    w = np.atleast_1d(np.asarray(widths, dtype=float))
+    if w.size == 1 and dim > 1:
+        w = np.full(dim, w.item())
+    if w.shape != (dim,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
+        raise ValueError(f"{width_name} must be {dim} positive finite widths, got {widths!r}")
+    # The widest cells that fit a whole number of times and are no wider than asked.
+    return np.array([max(1, math.ceil((h - l) / x - 1e-9)) for l, h, x in zip(lo, hi, w)])
+
+
+def _edges(lo: float, hi: float, count: int) -> np.ndarray:
+    e = lo + (hi - lo) * (np.arange(count + 1) / count)
+    e[0], e[-1] = lo, hi
+    return e
+
+
+class Grid:
+    """A uniform grid of ``prod(counts)`` closed cells over the box [lo, hi], C-order ids."""
+
+    def __init__(self, lo: np.ndarray, hi: np.ndarray, counts: object = None,
+                 widths: object = None) -> None:
+        self.lo = np.asarray(lo, float)
+        self.hi = np.asarray(hi, float)
+        self.counts = _counts(self.lo, self.hi, counts, widths, "state grid", "cells", "eta")
+        self.shape = tuple(int(c) for c in self.counts)
+        self.size = int(np.prod(self.counts))
+        self.dim = self.lo.size
+        self.edges = [_edges(l, h, c) for l, h, c in zip(self.lo, self.hi, self.shape)]
+        self.centres = [(e[:-1] + e[1:]) / 2 for e in self.edges]
+        # Rounded up so that every point of a cell is within half_widths of its centre.
+        self.half_widths = [up(np.maximum(c - e[:-1], e[1:] - c)) for c, e in
+                            zip(self.centres, self.edges)]
+        self.widths = (self.hi - self.lo) / self.counts
+
+    def axis_boxes(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of the cells along axis k, each of shape (K_k, 1)."""
+        e = self.edges[k]
+        return e[:-1, None], e[1:, None]
+
+    def locate(self, X: np.ndarray) -> np.ndarray:
+        """Per-axis cell indices (N, dim) of the partition cell holding each point; -1 outside."""
+        X = np.atleast_2d(np.asarray(X, float))
+        if X.shape[1] != self.dim:
+            raise ValueError(f"points must have {self.dim} coordinates, got shape {X.shape}")
+        idx = np.empty(X.shape, np.int64)
+        for k, e in enumerate(self.edges):
+            i = np.searchsorted(e, X[:, k], side="right") - 1
+            i[X[:, k] == e[-1]] = self.shape[k] - 1
+            bad = (X[:, k] < e[0]) | (X[:, k] > e[-1]) | np.isnan(X[:, k])
+            i[bad] = -1
+            idx[:, k] = i
+        return idx
+
+    def cell_of(self, X: np.ndarray) -> np.ndarray:
+        """Flat ids (N,) of the cells holding the points; OUTSIDE where not in the box."""
+        idx = self.locate(X)
+        out = np.full(len(idx), OUTSIDE, np.int64)
+        ok = np.all(idx >= 0, axis=1)
+        if ok.any():
+            out[ok] = np.ravel_multi_index(tuple(idx[ok].T), self.shape)
+        return out
+
+    def cell_bounds(self, S: object) -> tuple[np.ndarray, np.ndarray]:
+        """Closed boxes (lo, hi) of cells: shape (dim,) for an int, (N, dim) for an array."""
+        s = np.asarray(S)
+        if s.dtype.kind not in "iu":
+            raise TypeError(f"cell ids must be integers, got {s.dtype}")
+        if np.any((s < 0) | (s >= self.size)):
+            raise IndexError(f"cell ids must lie in [0, {self.size}), got {S!r}")
+        idx = np.unravel_index(s.reshape(-1), self.shape)
+        lo = np.stack([e[i] for e, i in zip(self.edges, idx)], axis=-1)
+        hi = np.stack([e[i + 1] for e, i in zip(self.edges, idx)], axis=-1)
+        if s.ndim == 0:
+            return lo[0], hi[0]
+        return lo, hi
+
+    def index_range(self, blo: np.ndarray, bhi: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """First and last partition cell along axis k meeting [blo, bhi] (already in the box)."""
+        e = self.edges[k]
+        first = np.searchsorted(e, blo, side="right") - 1
+        last = np.searchsorted(e, bhi, side="right") - 1
+        top = self.shape[k] - 1
+        return np.clip(first, 0, top), np.clip(last, 0, top)
+
+
+class InputSet:
+    """The finite input alphabet: a grid of input cells, or a list of input values."""
+
+    def __init__(self, lo: np.ndarray, hi: np.ndarray, counts: object = None,
+                 widths: object = None, values: object = None) -> None:
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        self.dim = lo.size
+        given = sum(v is not None for v in (counts, widths, values))
+        if given != 1:
+            raise ValueError("give exactly one of inputs=, mu= and input_values=")
+        if values is not None:
+            try:
+                v = np.asarray(values, dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(f"input_values must be numbers, got {values!r}") from None
+            if v.ndim == 1 and self.dim == 1:
+                v = v[:, None]
+            if v.ndim != 2 or v.shape[1] != self.dim or len(v) == 0:
+                raise ValueError(f"input_values must have shape (k, {self.dim}), got {v.shape}")
+            if not np.all(np.isfinite(v)):
+                raise ValueError("input_values must be finite")
+            outside = np.any((v < lo) | (v > hi), axis=1)
+            if outside.any():
+                raise ValueError(f"input_values {v[outside].tolist()} lie outside the input box "
+                                 f"[{lo.tolist()}, {hi.tolist()}]")
+            if len(np.unique(v, axis=0)) != len(v):
+                raise ValueError("input_values must be distinct")
+            self.grid = None
+            self.lo = self.hi = self.centres = v
+            self.half_widths = np.zeros_like(v)
+        else:
+            if np.any(lo == hi):
+                raise ValueError("an input box with lo == hi needs input_values=, not a grid")
+            g = Grid(lo, hi, counts, widths)
+            self.grid = g
+            ids = np.arange(g.size)
+            self.lo, self.hi = g.cell_bounds(ids)
+            idx = np.unravel_index(ids, g.shape)
+            self.centres = np.stack([c[i] for c, i in zip(g.centres, idx)], axis=-1)
+            self.half_widths = np.stack([h[i] for h, i in zip(g.half_widths, idx)], axis=-1)
+        self.size = len(self.lo)
+
+    @property
+    def is_finite_set(self) -> bool:
+        """True when the inputs are single values rather than cells."""
+        return self.grid is None
+
+    def input_of(self, U: np.ndarray) -> np.ndarray:
+        """Input ids (N,) of input points; OUTSIDE where none matches."""
+        U = np.atleast_2d(np.asarray(U, float))
+        if U.shape[1] != self.dim:
+            raise ValueError(f"inputs must have {self.dim} coordinates, got shape {U.shape}")
+        if self.grid is not None:
+            return self.grid.cell_of(U)
+        match = np.all(U[:, None, :] == self.centres[None, :, :], axis=2)
+        found = match.any(axis=1)
+        return np.where(found, match.argmax(axis=1), OUTSIDE)
+
+    def bounds(self, A: object) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of input cells; lo == hi for input values."""
+        a = np.asarray(A)
+        if a.dtype.kind not in "iu":
+            raise TypeError(f"input ids must be integers, got {a.dtype}")
+        if np.any((a < 0) | (a >= self.size)):
+            raise IndexError(f"input ids must lie in [0, {self.size}), got {A!r}")
+        return self.lo[a], self.hi[a]
+
+
+def box_meets(lo: np.ndarray, hi: np.ndarray, box: Sequence[np.ndarray]) -> np.ndarray:
+    """Which closed boxes [lo, hi] (N, d) meet the closed box ``box``."""
+    return np.all((lo <= box[1]) & (hi >= box[0]), axis=-1)
+
+
+def box_inside(lo: np.ndarray, hi: np.ndarray, box: Sequence[np.ndarray]) -> np.ndarray:
+    """Which closed boxes [lo, hi] (N, d) lie inside the closed box ``box``."""
+    return np.all((lo >= box[0]) & (hi <= box[1]), axis=-1)

@@ -1,0 +1,350 @@
+"""Verified inclusion functions: interval evaluation of a CasADi SX tape over many boxes at once.
+
+:class:`IntervalFunction` walks the instruction list of an SX ``casadi.Function``
+(``instruction_id``, ``instruction_input``, ``instruction_output``, ``instruction_constant``)
+and applies the outward-rounded rules of :mod:`certq.interval` to numpy arrays holding one
+entry per box, so that a whole grid is bounded in one pass. CasADi writes ``if_else(c, a, b)``
+as ``if_else_zero(c, a) + if_else_zero(!c, b)``; that pattern is recognised and evaluated as
+one selection, so an undecided condition costs the hull of the two branches and nothing more.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import casadi as ca
+import numpy as np
+
+from certq import interval as iv
+
+Pair = iv.Pair
+
+_UNARY: dict[int, Callable[[Pair], Pair]] = {
+    ca.OP_NEG: iv.neg, ca.OP_TWICE: iv.twice, ca.OP_SQ: iv.sq, ca.OP_EXP: iv.exp,
+    ca.OP_EXPM1: iv.expm1, ca.OP_SIN: iv.sin, ca.OP_COS: iv.cos, ca.OP_ATAN: iv.atan,
+    ca.OP_SINH: iv.sinh, ca.OP_COSH: iv.cosh, ca.OP_TANH: iv.tanh, ca.OP_ASINH: iv.asinh,
+    ca.OP_FABS: iv.fabs, ca.OP_ERF: iv.erf,
+}
+_UNARY_FLAGGED: dict[int, Callable[[Pair, iv.Flags], Pair]] = {
+    ca.OP_SQRT: iv.sqrt, ca.OP_INV: iv.inv, ca.OP_LOG: iv.log, ca.OP_LOG1P: iv.log1p,
+    ca.OP_TAN: iv.tan, ca.OP_ASIN: iv.asin, ca.OP_ACOS: iv.acos, ca.OP_ACOSH: iv.acosh,
+    ca.OP_ATANH: iv.atanh, ca.OP_FLOOR: iv.floor, ca.OP_CEIL: iv.ceil, ca.OP_SIGN: iv.sign,
+    ca.OP_NOT: iv.not_,
+}
+_BINARY: dict[int, Callable[[Pair, Pair], Pair]] = {
+    ca.OP_ADD: iv.add, ca.OP_SUB: iv.sub, ca.OP_MUL: iv.mul, ca.OP_FMIN: iv.fmin,
+    ca.OP_FMAX: iv.fmax, ca.OP_ATAN2: iv.atan2, ca.OP_HYPOT: iv.hypot,
+}
+_BINARY_FLAGGED: dict[int, Callable[[Pair, Pair, iv.Flags], Pair]] = {
+    ca.OP_DIV: iv.div, ca.OP_POW: iv.pow_, ca.OP_CONSTPOW: iv.pow_, ca.OP_LT: iv.lt,
+    ca.OP_LE: iv.le, ca.OP_EQ: iv.eq, ca.OP_NE: iv.ne, ca.OP_AND: iv.and_, ca.OP_OR: iv.or_,
+    ca.OP_IF_ELSE_ZERO: iv.if_else_zero,
+}
+_STRUCTURAL = {ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_ASSIGN}
+SUPPORTED_OPS = frozenset(_UNARY) | frozenset(_UNARY_FLAGGED) | frozenset(_BINARY) | \
+    frozenset(_BINARY_FLAGGED) | _STRUCTURAL
+_OP_NAMES = {getattr(ca, k): k[3:].lower() for k in dir(ca) if k.startswith("OP_")}
+
+
+def op_name(op: int) -> str:
+    """CasADi's name of an operation code, lower case (``'sin'``, ``'if_else_zero'``)."""
+    return _OP_NAMES.get(op, f"operation {op}")
+
+
+class UnsupportedOperation(ValueError):
+    """The tape holds an operation that has no verified interval rule."""
+
+
+def _as_sx_function(fn: ca.Function) -> ca.Function:
+    if not isinstance(fn, ca.Function):
+        raise TypeError(f"expected a casadi.Function, got {type(fn).__name__}")
+    if not fn.is_a("SXFunction"):
+        try:
+            fn = fn.expand()
+        except RuntimeError as err:
+            raise UnsupportedOperation(
+                f"function {fn.name()!r} cannot be expanded to an SX tape: {err}") from err
+    return fn
+
+
+def check_supported(fn: ca.Function, what: str) -> None:
+    """Raise :class:`UnsupportedOperation` naming the first operation without an interval rule."""
+    fn = _as_sx_function(fn)
+    for k in range(fn.n_instructions()):
+        op = fn.instruction_id(k)
+        if op not in SUPPORTED_OPS:
+            raise UnsupportedOperation(
+                f"{what} uses the operation {op_name(op)!r}, which certq cannot bound with "
+                f"verified interval arithmetic; rewrite it with supported operations "
+                f"({', '.join(sorted(op_name(o) for o in SUPPORTED_OPS - _STRUCTURAL))})")
+
+
+@dataclass(frozen=True)
+class _Instruction:
+    op: int
+    inputs: tuple[int, ...]
+    outputs: tuple[int, ...]
+    constant: float
+    fused: tuple[int, int] | None  # for an ADD of an if_else pair: the two if_else_zero steps
+
+
+@dataclass
+class Bound:
+    """Interval bounds of one scalar output, with where it may jump or be undefined.
+
+    All four arrays broadcast to the common shape of the inputs; an output that depends on
+    few inputs keeps the small shape of those inputs.
+    """
+
+    lo: np.ndarray
+    hi: np.ndarray
+    jump: np.ndarray
+    undefined: np.ndarray
+
+
+class IntervalFunction:
+    """Interval evaluation of an SX function with one output, over broadcasting boxes.
+
+    Call with one ``(lo, hi)`` pair per scalar input (the nonzeros of all inputs in order);
+    the arrays of different inputs only need to broadcast together, so a grid can be passed as
+    one array per axis, shaped (K_0, 1, ...), (1, K_1, ...), ..., and every node of the tape is
+    then computed over the axes it depends on only. Returns one :class:`Bound` per nonzero of
+    the output; ``positions`` holds their (row, column).
+    """
+
+    def __init__(self, fn: ca.Function, what: str = "the function") -> None:
+        fn = _as_sx_function(fn)
+        if fn.n_out() != 1:
+            raise ValueError(f"{what}: expected a function with one output, got {fn.n_out()}")
+        check_supported(fn, what)
+        self.function = fn
+        self._program = self._compile(fn)
+        self._n_work = fn.sz_w()
+        self._offsets = np.cumsum([0] + [fn.nnz_in(i) for i in range(fn.n_in())])
+        rows, cols = fn.sparsity_out(0).get_triplet()
+        self.positions = list(zip(rows, cols))
+        self.n_inputs = int(self._offsets[-1])
+
+    @staticmethod
+    def _compile(fn: ca.Function) -> list[_Instruction]:
+        """Read the tape once; find the ADDs that join the two halves of an if_else."""
+        raw = [(fn.instruction_id(k), tuple(fn.instruction_input(k)),
+                tuple(fn.instruction_output(k))) for k in range(fn.n_instructions())]
+        # Track which instruction last wrote each work slot to find if_else pairs.
+        writer: dict[int, int] = {}
+        source: list[tuple[int, ...]] = []  # for each instruction, the writers of its inputs
+        for k, (op, ins, outs) in enumerate(raw):
+            if op in (ca.OP_INPUT, ca.OP_CONST):
+                source.append(())
+            else:
+                source.append(tuple(writer.get(i, -1) for i in ins))
+            if op != ca.OP_OUTPUT:
+                writer[outs[0]] = k
+        program = []
+        for k, (op, ins, outs) in enumerate(raw):
+            fused = None
+            if op == ca.OP_ADD:
+                w1, w2 = source[k]
+                fused = _if_else_pair(raw, source, w1, w2) or _if_else_pair(raw, source, w2, w1)
+            const = fn.instruction_constant(k) if op == ca.OP_CONST else 0.0
+            program.append(_Instruction(op, ins, outs, const, fused))
+        return program
+
+    def __call__(self, inputs: Sequence[Pair]) -> list[Bound]:
+        if len(inputs) != self.n_inputs:
+            raise ValueError(f"expected {self.n_inputs} input intervals, got {len(inputs)}")
+        args = [(np.asarray(lo, float), np.asarray(hi, float)) for lo, hi in inputs]
+        no = np.zeros((), bool)
+        work: list[tuple | None] = [None] * self._n_work
+        keep: dict[int, tuple] = {}  # the (c, a) operands of if_else_zero halves of a pair
+        fused_halves = {h for ins_ in self._program if ins_.fused for h in ins_.fused}
+        out: list[Bound | None] = [None] * len(self.positions)
+        for k, ins_ in enumerate(self._program):
+            op, a, r = ins_.op, ins_.inputs, ins_.outputs
+            if op == ca.OP_CONST:
+                c = np.float64(ins_.constant)
+                work[r[0]] = (c, c, no, no)
+            elif op == ca.OP_INPUT:
+                lo, hi = args[self._offsets[a[0]] + a[1]]
+                work[r[0]] = (lo, hi, no, no)
+            elif op == ca.OP_OUTPUT:
+                lo, hi, jump, undefined = work[a[0]]
+                bad = np.isnan(lo) | np.isnan(hi)
+                if bad.any():  # an undefined point met somewhere: the bound is the whole line
+                    lo, hi = np.where(bad, -np.inf, lo), np.where(bad, np.inf, hi)
+                    undefined = undefined | bad
+                out[r[1]] = Bound(lo, hi, jump, undefined)
+            elif op == ca.OP_ASSIGN:
+                work[r[0]] = work[a[0]]
+            else:
+                operands = [work[i] for i in a]
+                flags = iv.Flags(operands[0][2], operands[0][3])
+                for o in operands[1:]:
+                    flags.jump = flags.jump | o[2]
+                    flags.undefined = flags.undefined | o[3]
+                pairs = [(o[0], o[1]) for o in operands]
+                if ins_.fused is not None:
+                    (c, x), (_, y) = keep[ins_.fused[0]], keep[ins_.fused[1]]
+                    lo, hi = iv.select(c, x, y, flags)
+                elif op in _UNARY:
+                    lo, hi = _UNARY[op](pairs[0])
+                elif op in _UNARY_FLAGGED:
+                    lo, hi = _UNARY_FLAGGED[op](pairs[0], flags)
+                elif op in _BINARY:
+                    lo, hi = _BINARY[op](pairs[0], pairs[1])
+                else:
+                    if op == ca.OP_IF_ELSE_ZERO and k in fused_halves:
+                        keep[k] = (pairs[0], pairs[1])
+                    lo, hi = _BINARY_FLAGGED[op](pairs[0], pairs[1], flags)
+                work[r[0]] = (lo, hi, flags.jump, flags.undefined)
+        zero = np.zeros(())
+        return [b if b is not None else Bound(zero, zero, no, no) for b in out]
+
+
+def _if_else_pair(raw, source, first: int, second: int) -> tuple[int, int] | None:
+    """(first, second) when they are if_else_zero(c, a) and if_else_zero(not c, b)."""
+    if first < 0 or second < 0:
+        return None
+    if raw[first][0] != ca.OP_IF_ELSE_ZERO or raw[second][0] != ca.OP_IF_ELSE_ZERO:
+        return None
+    cond_first = source[first][0]
+    cond_second = source[second][0]
+    if cond_second < 0 or raw[cond_second][0] != ca.OP_NOT:
+        return None
+    if source[cond_second][0] != cond_first:
+        return None
+    return first, second
+
+
+# Operations whose result may jump, and those defined only on part of the real line.
+_JUMP_OPS = frozenset({ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE, ca.OP_NOT, ca.OP_AND, ca.OP_OR,
+                       ca.OP_FLOOR, ca.OP_CEIL, ca.OP_SIGN, ca.OP_IF_ELSE_ZERO})
+_PARTIAL_OPS = frozenset({ca.OP_DIV, ca.OP_INV, ca.OP_LOG, ca.OP_LOG1P, ca.OP_SQRT, ca.OP_POW,
+                          ca.OP_CONSTPOW, ca.OP_TAN, ca.OP_ASIN, ca.OP_ACOS, ca.OP_ACOSH,
+                          ca.OP_ATANH})
+
+
+def tape_ops(expr: ca.SX, symbols: ca.SX) -> frozenset[int]:
+    """The set of operation codes in the tape of ``expr`` as a function of ``symbols``."""
+    fn = ca.Function("ops", [symbols], [expr])
+    return frozenset(fn.instruction_id(k) for k in range(fn.n_instructions()))
+
+
+def may_jump(expr: ca.SX, symbols: ca.SX) -> bool:
+    """Whether the tape has an operation that can make it discontinuous."""
+    return bool(tape_ops(expr, symbols) & _JUMP_OPS)
+
+
+def may_be_undefined(expr: ca.SX, symbols: ca.SX) -> bool:
+    """Whether the tape has an operation with a restricted domain."""
+    return bool(tape_ops(expr, symbols) & _PARTIAL_OPS)
+
+
+@dataclass
+class GridBounds:
+    """Interval bounds of the entries of a matrix expression over every box of a product grid.
+
+    Each array broadcasts to the grid shape ``(K_0, ..., K_{d-1})``; an entry that depends on
+    few axes is stored (and was computed) over those axes only.
+    """
+
+    lo: dict[tuple[int, int], np.ndarray]
+    hi: dict[tuple[int, int], np.ndarray]
+    jump: dict[tuple[int, int], np.ndarray]
+    undefined: dict[tuple[int, int], np.ndarray]
+    shape: tuple[int, int]
+    grid_shape: tuple[int, ...]
+
+    def entry(self, i: int, j: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of entry (i, j), broadcastable to the grid; structural zeros are 0."""
+        if (i, j) not in self.lo:
+            return np.zeros(()), np.zeros(())
+        return self.lo[(i, j)], self.hi[(i, j)]
+
+    def flags(self, i: int, j: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """(jump, undefined) of entry (i, j), broadcastable to the grid."""
+        if (i, j) not in self.lo:
+            return np.zeros((), bool), np.zeros((), bool)
+        return self.jump[(i, j)], self.undefined[(i, j)]
+
+
+def bound_on_grid(expr: ca.SX, axes: Sequence[ca.SX], boxes: Sequence[Pair],
+                  what: str = "expression") -> GridBounds:
+    """Bound every entry of ``expr`` over the product grid of per-axis boxes.
+
+    ``axes[k]`` is a column of symbols that vary together along grid axis k, and
+    ``boxes[k] = (lo, hi)`` holds their intervals, each of shape ``(K_k, len(axes[k]))``.
+    Each axis is fed as an array that is long only in its own dimension, so every node of the
+    tape is evaluated over the distinct boxes of the axes it depends on, then broadcast.
+    """
+    grid_shape = tuple(int(np.shape(b[0])[0]) for b in boxes)
+    nd = len(axes)
+    fn = IntervalFunction(ca.Function("grid", [ca.vertcat(*axes)], [ca.vec(expr)]), what)
+    inputs = []
+    for k, (lo, hi) in enumerate(boxes):
+        shape = tuple(grid_shape[k] if i == k else 1 for i in range(nd))
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        inputs += [(lo[:, j].reshape(shape), hi[:, j].reshape(shape)) for j in range(lo.shape[1])]
+    rows = expr.shape[0]
+    out = GridBounds({}, {}, {}, {}, expr.shape, grid_shape)
+    for (flat, _), b in zip(fn.positions, fn(inputs)):
+        key = (flat % rows, flat // rows)
+        out.lo[key], out.hi[key], out.jump[key], out.undefined[key] = b.lo, b.hi, b.jump, b.undefined
+    return out
+
+def _select_min(a: ca.SX, b: ca.SX) -> ca.SX:
+    return ca.if_else(a <= b, a, b)
+
+
+def _select_max(a: ca.SX, b: ca.SX) -> ca.SX:
+    return ca.if_else(a >= b, a, b)
+
+
+_REBUILD: dict[int, Callable[..., ca.SX]] = {
+    ca.OP_ADD: lambda a, b: a + b, ca.OP_SUB: lambda a, b: a - b, ca.OP_MUL: lambda a, b: a * b,
+    ca.OP_DIV: lambda a, b: a / b, ca.OP_NEG: lambda a: -a, ca.OP_EXP: ca.exp,
+    ca.OP_LOG: ca.log, ca.OP_POW: lambda a, b: a**b, ca.OP_CONSTPOW: ca.constpow,
+    ca.OP_SQRT: ca.sqrt, ca.OP_SQ: lambda a: a * a, ca.OP_TWICE: lambda a: 2 * a,
+    ca.OP_SIN: ca.sin, ca.OP_COS: ca.cos, ca.OP_TAN: ca.tan, ca.OP_ASIN: ca.asin,
+    ca.OP_ACOS: ca.acos, ca.OP_ATAN: ca.atan, ca.OP_LT: lambda a, b: a < b,
+    ca.OP_LE: lambda a, b: a <= b, ca.OP_EQ: lambda a, b: a == b,
+    ca.OP_NE: lambda a, b: a != b, ca.OP_NOT: ca.logic_not, ca.OP_AND: ca.logic_and,
+    ca.OP_OR: ca.logic_or, ca.OP_FLOOR: ca.floor, ca.OP_CEIL: ca.ceil, ca.OP_FABS: ca.fabs,
+    ca.OP_SIGN: ca.sign, ca.OP_IF_ELSE_ZERO: lambda c, a: ca.if_else(c, a, 0), ca.OP_ERF: ca.erf,
+    ca.OP_FMIN: _select_min, ca.OP_FMAX: _select_max, ca.OP_INV: lambda a: 1 / a,
+    ca.OP_SINH: ca.sinh, ca.OP_COSH: ca.cosh, ca.OP_TANH: ca.tanh, ca.OP_ASINH: ca.asinh,
+    ca.OP_ACOSH: ca.acosh, ca.OP_ATANH: ca.atanh, ca.OP_ATAN2: ca.atan2,
+    ca.OP_EXPM1: ca.expm1, ca.OP_LOG1P: ca.log1p, ca.OP_HYPOT: ca.hypot,
+}
+
+
+def differentiable_form(expr: ca.SX, symbols: ca.SX) -> ca.SX:
+    """The same function with fmin/fmax written as if_else selections, for differentiation.
+
+    CasADi differentiates fmax(a, b) as (a>=b)/((a>=b)+(b>=a)); interval evaluation cannot see
+    that the denominator is never 0 and bounds it by infinity. The derivative of the selection,
+    if_else(a >= b, da, db), is bounded by the hull of the two branches instead, which holds
+    the generalised gradient at the kink, so mean-value bounds stay sound.
+    """
+    fn = ca.Function("rebuild", [symbols], [ca.vec(expr)])
+    work: dict[int, ca.SX] = {}
+    out = [ca.SX(0)] * fn.nnz_out(0)
+    for k in range(fn.n_instructions()):
+        op = fn.instruction_id(k)
+        ins, outs = fn.instruction_input(k), fn.instruction_output(k)
+        if op == ca.OP_CONST:
+            work[outs[0]] = ca.SX(fn.instruction_constant(k))
+        elif op == ca.OP_INPUT:
+            work[outs[0]] = symbols[ins[1]]
+        elif op == ca.OP_OUTPUT:
+            out[outs[1]] = work[ins[0]]
+        elif op == ca.OP_ASSIGN:
+            work[outs[0]] = work[ins[0]]
+        else:
+            work[outs[0]] = _REBUILD[op](*[work[i] for i in ins])
+    rows, cols = fn.sparsity_out(0).get_triplet()
+    dense = ca.SX.zeros(expr.numel(), 1)
+    for t, r in enumerate(rows):
+        dense[r] = out[t]
+    return ca.reshape(dense, expr.shape[0], expr.shape[1])

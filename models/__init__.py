@@ -1,0 +1,1 @@
+"""Bundled systems, one module per system; each defines ``build(**options) -> certq.Model``."""
