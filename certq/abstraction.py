@@ -19,6 +19,10 @@ Methods (all sound; they differ in tightness):
   norm, with global constants bounded over the whole domain (or given);
 * ``"local-lipschitz"``: the same ball with the constants bounded cell by cell.
 
+``"centre"`` is not an over-approximation: it is the paper's uniform-discretisation baseline
+(Algorithm 2), one successor per pair, the cell holding f(centre, input centre), and the reward
+at the centres. ``Abstraction.sound`` is False for it and no guarantee is derived from it.
+
 Where a component of f may jump on a pair (an undecided comparison, if_else, floor, ...) the
 mean-value bounds do not hold, and that component falls back to its interval image.
 """
@@ -41,7 +45,8 @@ from certq.interval import down, up
 from certq.model import Model
 
 METHODS = ("jacobian", "interval", "hybrid", "lipschitz", "local-lipschitz")
-_CHUNK_PAIRS = 1 << 18
+BASELINE_METHODS = ("centre",)
+_SLAB_PAIRS = 1 << 16  # pairs evaluated together: large enough for numpy, small for the cache
 _CHUNK_TRANSITIONS = 1 << 22
 
 Progress = Callable[[int, int], None]
@@ -68,6 +73,11 @@ class Abstraction:
     info: dict = field(default_factory=dict)
 
     # ------------------------------------------------------------------ sizes
+    @property
+    def sound(self) -> bool:
+        """Whether the successor sets over-approximate the reachable sets (not the baseline)."""
+        return self.method in METHODS
+
     @property
     def n_cells(self) -> int:
         return self.grid.size
@@ -177,87 +187,116 @@ def _scaled_sum(terms: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     return total
 
 
-def _half_widths(grid: Grid, inputs: InputSet) -> list[np.ndarray]:
+@dataclass(frozen=True)
+class _Rows:
+    """The cells of a slab of rows [start, stop) along axis 0: what one build step covers."""
+
+    boxes: list  # per state axis, (lo, hi) of shape (K_k, 1)
+    centres: list  # per state axis, (K_k,)
+    half_widths: list  # per state axis, (K_k,)
+
+    @classmethod
+    def of(cls, grid: Grid, start: int, stop: int) -> "_Rows":
+        sl = [slice(start, stop)] + [slice(None)] * (grid.dim - 1)
+        boxes = [(lo[s], hi[s]) for s, (lo, hi) in
+                 zip(sl, (grid.axis_boxes(k) for k in range(grid.dim)))]
+        return cls(boxes, [c[s] for s, c in zip(sl, grid.centres)],
+                   [h[s] for s, h in zip(sl, grid.half_widths)])
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(c) for c in self.centres)
+
+
+def _half_widths(rows: _Rows, inputs: InputSet) -> list[np.ndarray]:
     """Per variable, its half-widths shaped to broadcast over (K_0, ..., K_{n-1}, n_inputs)."""
-    nd = grid.dim + 1
-    out = [h.reshape(_broadcast_shape(k, nd, grid.shape[k])) for k, h in
-           enumerate(grid.half_widths)]
+    nd = len(rows.centres) + 1
+    out = [h.reshape(_broadcast_shape(k, nd, h.size)) for k, h in enumerate(rows.half_widths)]
     for j in range(inputs.dim):
-        out.append(inputs.half_widths[:, j].reshape(_broadcast_shape(grid.dim, nd, inputs.size)))
+        out.append(inputs.half_widths[:, j].reshape(
+            _broadcast_shape(nd - 1, nd, inputs.size)))
     return out
 
 
-def _successor_boxes(model: Model, grid: Grid, inputs: InputSet, method: str,
-                     lipschitz: tuple[float, float] | None):
-    """Per state dimension, (lo, hi) arrays over the full pair grid, and the undefined mask."""
+def _jacobian(model: Model) -> ca.SX:
+    z = ca.vertcat(model.x, model.u)
+    return ca.jacobian(differentiable_form(model.next_state, z), z)
+
+
+def _ball_constants(model: Model, grid: Grid, inputs: InputSet, rows_per_slab: int):
+    """Global L_fx, L_fu (infinity norm) over the whole domain: the max of per-cell bounds."""
+    jac_expr = _jacobian(model)
+    lfx = lfu = np.float64(0.0)
+    for start in range(0, grid.shape[0], rows_per_slab):
+        rows = _Rows.of(grid, start, min(start + rows_per_slab, grid.shape[0]))
+        jac = bound_on_grid(jac_expr, _axes(model), rows.boxes + [(inputs.lo, inputs.hi)],
+                            "dynamics Jacobian")
+        lfx = max(lfx, np.max(_row_sum_max(jac, model.n, range(model.n))))
+        lfu = max(lfu, np.max(_row_sum_max(jac, model.n, range(model.n, model.n + model.m))))
+    return float(lfx), float(lfu)
+
+
+def _successor_boxes(model: Model, rows: _Rows, inputs: InputSet, method: str,
+                     ball: tuple[float, float, float, float] | None):
+    """Per state dimension, (lo, hi) arrays over the slab's pairs, and the undefined mask.
+
+    ``ball`` is (L_fx, L_fu, eta, mu) for the global "lipschitz" method.
+    """
     axes = _axes(model)
-    boxes = [grid.axis_boxes(k) for k in range(grid.dim)] + [(inputs.lo, inputs.hi)]
-    centre_boxes = [(c[:, None], c[:, None]) for c in grid.centres] + \
+    boxes = rows.boxes + [(inputs.lo, inputs.hi)]
+    centre_boxes = [(c[:, None], c[:, None]) for c in rows.centres] + \
         [(inputs.centres, inputs.centres)]
     f = model.next_state
     z = ca.vertcat(model.x, model.u)
-    full = grid.shape + (inputs.size,)
+    full = rows.shape + (inputs.size,)
     n = model.n
-    widths = _half_widths(grid, inputs)
     need_image = method in ("interval", "hybrid") or may_jump(f, z) or may_be_undefined(f, z)
     image = bound_on_grid(f, axes, boxes, "dynamics") if need_image else None
-    info: dict = {}
-    lo_out, hi_out = [], []
     undefined = np.zeros(full, bool)
     if image is not None:
         for i in range(n):
             undefined |= image.flags(i)[1]
-    if method != "interval":
+    if method == "interval":
+        lo_out = [image.entry(i)[0] for i in range(n)]
+        hi_out = [image.entry(i)[1] for i in range(n)]
+    else:
         centre = bound_on_grid(f, axes, centre_boxes, "dynamics")
-        jac = None
-        if method != "lipschitz" or lipschitz is None:
-            jac = bound_on_grid(ca.jacobian(differentiable_form(f, z), z), axes, boxes,
-                               "dynamics Jacobian")
-        radii: list[np.ndarray]
-        if method in ("jacobian", "hybrid"):
-            radii = [_scaled_sum([(_magnitude(jac, i, j), widths[j]) for j in range(z.numel())])
-                     for i in range(n)]
-        else:
-            if jac is not None:
-                lfx = _row_sum_max(jac, n, range(n))
-                lfu = _row_sum_max(jac, n, range(n, z.numel()))
-            if method == "lipschitz":
-                if lipschitz is None:
-                    lfx, lfu = np.max(lfx), np.max(lfu)
-                else:
-                    lfx, lfu = (np.float64(v) for v in lipschitz)
-                info["lipschitz"] = (float(lfx), float(lfu))
-            eta = np.max([np.max(h) for h in grid.half_widths])
-            mu = np.max(inputs.half_widths) if inputs.half_widths.size else 0.0
-            info["eta"], info["mu"] = float(eta), float(mu)
-            r = _scaled_sum([(lfx, np.float64(eta)), (lfu, np.float64(mu))])
+        if method == "lipschitz":
+            lfx, lfu, eta, mu = ball
+            r = _scaled_sum([(np.float64(lfx), np.float64(eta)), (np.float64(lfu), np.float64(mu))])
             radii = [r] * n
+        else:
+            jac = bound_on_grid(_jacobian(model), axes, boxes, "dynamics Jacobian")
+            widths = _half_widths(rows, inputs)
+            if method in ("jacobian", "hybrid"):
+                radii = [_scaled_sum([(_magnitude(jac, i, j), widths[j])
+                                      for j in range(z.numel())]) for i in range(n)]
+            else:  # local-lipschitz: the ball with per-cell constants
+                eta = np.float64(max(np.max(h) for h in rows.half_widths))
+                mu = np.float64(np.max(inputs.half_widths)) if inputs.half_widths.size else 0.0
+                r = _scaled_sum([(_row_sum_max(jac, n, range(n)), eta),
+                                 (_row_sum_max(jac, n, range(n, z.numel())), np.float64(mu))])
+                radii = [r] * n
+        lo_out, hi_out = [], []
         for i in range(n):
             c_lo, c_hi = centre.entry(i)
             with np.errstate(invalid="ignore"):
-                lo = down(c_lo - radii[i])
-                hi = up(c_hi + radii[i])
+                lo_out.append(down(c_lo - radii[i]))
+                hi_out.append(up(c_hi + radii[i]))
             undefined |= centre.flags(i)[1]
-            lo_out.append(np.broadcast_to(lo, full))
-            hi_out.append(np.broadcast_to(hi, full))
-    for i in range(n):
-        if image is None:
-            continue
-        i_lo, i_hi = image.entry(i)
-        jump = image.flags(i)[0]
-        if method == "interval":
-            lo_out.append(np.broadcast_to(i_lo, full))
-            hi_out.append(np.broadcast_to(i_hi, full))
-            continue
-        use_image = np.broadcast_to(jump, full)
-        lo, hi = lo_out[i], hi_out[i]
-        if method == "hybrid":
-            lo, hi = np.maximum(lo, i_lo), np.minimum(hi, i_hi)
-        lo_out[i] = np.where(use_image, i_lo, lo)
-        hi_out[i] = np.where(use_image, i_hi, hi)
+        if image is not None:
+            for i in range(n):
+                i_lo, i_hi = image.entry(i)
+                lo, hi = lo_out[i], hi_out[i]
+                if method == "hybrid":
+                    lo, hi = np.maximum(lo, i_lo), np.minimum(hi, i_hi)
+                # Where the component may jump, mean-value bounds fail: use its interval image.
+                jump = image.flags(i)[0]
+                lo_out[i] = np.where(jump, i_lo, lo)
+                hi_out[i] = np.where(jump, i_hi, hi)
     lo_out = [np.nan_to_num(np.broadcast_to(a, full), nan=-np.inf) for a in lo_out]
     hi_out = [np.nan_to_num(np.broadcast_to(a, full), nan=np.inf) for a in hi_out]
-    return lo_out, hi_out, undefined, info
+    return lo_out, hi_out, undefined
 
 
 def _row_sum_max(jac: GridBounds, n: int, cols: range) -> np.ndarray:
@@ -376,8 +415,9 @@ def abstract(model: Model, cells: object = None, *, eta: object = None, inputs: 
     """
     if not isinstance(model, Model):
         raise TypeError(f"model must be a certq.Model, got {type(model).__name__}")
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if method not in METHODS + BASELINE_METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS + BASELINE_METHODS)}, "
+                         f"got {method!r}")
     if lipschitz is not None:
         if method != "lipschitz":
             raise ValueError("lipschitz= is only used by method='lipschitz'")
@@ -387,31 +427,40 @@ def abstract(model: Model, cells: object = None, *, eta: object = None, inputs: 
     grid = Grid(*model.state_bounds, cells, eta)
     inp = InputSet(*model.input_bounds, inputs, mu, input_values)
     goal_inside, goal_meets, avoid_inside, avoid_meets = _terminal_cells(model, grid)
-    terminal = (goal_inside | avoid_inside)
+    terminal = goal_inside | avoid_inside
+    if method == "centre":
+        return _centre_abstraction(model, grid, inp, t0, goal_inside, goal_meets, avoid_inside,
+                                   avoid_meets)
+    row_pairs = grid.size // grid.shape[0] * inp.size
+    rows_per_slab = max(1, _SLAB_PAIRS // row_pairs)
+    info: dict = {}
+    ball = None
+    if method in ("lipschitz", "local-lipschitz"):
+        info["eta"] = float(max(np.max(h) for h in grid.half_widths))
+        info["mu"] = float(np.max(inp.half_widths)) if inp.half_widths.size else 0.0
+    if method == "lipschitz":
+        consts = lipschitz if lipschitz is not None else \
+            _ball_constants(model, grid, inp, rows_per_slab)
+        info["lipschitz"] = (float(consts[0]), float(consts[1]))
+        ball = (*info["lipschitz"], info["eta"], info["mu"])
 
-    reward = bound_on_grid(model.reward, _axes(model),
-                           [grid.axis_boxes(k) for k in range(grid.dim)] + [(inp.lo, inp.hi)],
-                           "reward")
-    full = grid.shape + (inp.size,)
-    g_lo, g_hi = (np.broadcast_to(a, full).reshape(grid.size, inp.size).copy()
-                  for a in reward.entry(0))
-    bad_reward = np.broadcast_to(reward.flags(0)[1], full).reshape(grid.size, inp.size)
-    g_lo[bad_reward], g_hi[bad_reward] = -np.inf, np.inf
-
-    lo, hi, undefined, info = _successor_boxes(model, grid, inp, method, lipschitz)
+    # First pass, slab by slab: reward bounds and successor index ranges of every pair.
     n_pairs = grid.size * inp.size
-    flat_lo = [a.reshape(n_pairs) for a in lo]
-    flat_hi = [a.reshape(n_pairs) for a in hi]
-    undefined = undefined.reshape(n_pairs)
-    live = ~np.repeat(terminal, inp.size)
-
-    # First pass: successor counts, to size the CSR arrays exactly.
-    chunks = range(0, n_pairs, _CHUNK_PAIRS)
+    g_lo = np.empty((grid.size, inp.size))
+    g_hi = np.empty((grid.size, inp.size))
     parts = []
-    for p0 in chunks:
-        sl = slice(p0, min(p0 + _CHUNK_PAIRS, n_pairs))
-        parts.append(_chunk_ranges(grid, model, [a[sl] for a in flat_lo], [a[sl] for a in flat_hi],
-                                   undefined[sl], live[sl]))
+    for start in range(0, grid.shape[0], rows_per_slab):
+        rows = _Rows.of(grid, start, min(start + rows_per_slab, grid.shape[0]))
+        cells_in = slice(start * (grid.size // grid.shape[0]),
+                         (start + rows.shape[0]) * (grid.size // grid.shape[0]))
+        g_lo[cells_in], g_hi[cells_in] = _reward_bounds(model, rows, inp)
+        lo, hi, undefined = _successor_boxes(model, rows, inp, method, ball)
+        m = undefined.size
+        parts.append(_chunk_ranges(grid, model, [a.reshape(m) for a in lo],
+                                   [a.reshape(m) for a in hi], undefined.reshape(m),
+                                   ~np.repeat(terminal[cells_in], inp.size)))
+        if progress is not None:
+            progress(min(cells_in.stop * inp.size, n_pairs) // 2, n_pairs)
     counts = np.concatenate([c[2] + c[3] + c[4] for c in parts])
     total = int(counts.sum())
     index_type = np.int32 if total < 2**31 - 1 else np.int64
@@ -425,15 +474,54 @@ def abstract(model: Model, cells: object = None, *, eta: object = None, inputs: 
     indptr = np.zeros(n_pairs + 1, index_type)
     np.cumsum(counts, out=indptr[1:])
     indices = np.empty(total, np.int32)
-    for p0, (first, span, n_in, out_m, goal_m) in zip(chunks, parts):
+    # Second pass: write the successor ids.
+    p0 = 0
+    for first, span, n_in, out_m, goal_m in parts:
         _expand(grid, first, span, n_in, out_m, goal_m, indptr, indices, p0)
+        p0 += n_in.size
         if progress is not None:
-            progress(min(p0 + _CHUNK_PAIRS, n_pairs), n_pairs)
+            progress(n_pairs // 2 + p0 // 2, n_pairs)
     return Abstraction(model=model, grid=grid, inputs=inp, method=method, indptr=indptr,
                        indices=indices, g_low=g_lo, g_high=g_hi, goal_inside=goal_inside,
                        goal_meets=goal_meets, avoid_inside=avoid_inside,
                        avoid_meets=avoid_meets, lipschitz=info.get("lipschitz"),
                        build_seconds=time.perf_counter() - t0, info=info)
+
+
+def _reward_bounds(model: Model, rows: _Rows, inputs: InputSet):
+    """g_low, g_high over a slab's pairs, (cells, inputs); infinite where g may be undefined."""
+    reward = bound_on_grid(model.reward, _axes(model), rows.boxes + [(inputs.lo, inputs.hi)],
+                           "reward")
+    full = rows.shape + (inputs.size,)
+    cells = int(np.prod(rows.shape))
+    lo, hi = (np.broadcast_to(a, full).reshape(cells, inputs.size).copy()
+              for a in reward.entry(0))
+    bad = np.broadcast_to(reward.flags(0)[1], full).reshape(cells, inputs.size)
+    lo[bad], hi[bad] = -np.inf, np.inf
+    return lo, hi
+
+
+def _centre_abstraction(model: Model, grid: Grid, inp: InputSet, t0: float,
+                        goal_inside: np.ndarray, goal_meets: np.ndarray,
+                        avoid_inside: np.ndarray, avoid_meets: np.ndarray) -> Abstraction:
+    """Algorithm 2's model: the successor of the centres only (a baseline, not sound)."""
+    idx = np.unravel_index(np.arange(grid.size), grid.shape)
+    centres = np.stack([c[i] for c, i in zip(grid.centres, idx)], axis=-1)
+    X = np.repeat(centres, inp.size, axis=0)
+    U = np.tile(inp.centres, (grid.size, 1))
+    Y = model.step(X, U)
+    succ = grid.cell_of(Y)
+    beyond = succ == OUTSIDE
+    succ[beyond] = np.where(model.in_goal(Y[beyond]), grid.size + 1, grid.size)
+    live = ~np.repeat(goal_inside | avoid_inside, inp.size)
+    indptr = np.zeros(succ.size + 1, np.int32 if succ.size < 2**31 - 1 else np.int64)
+    np.cumsum(live, out=indptr[1:])
+    g = model.reward_at(X, U).reshape(grid.size, inp.size)
+    return Abstraction(model=model, grid=grid, inputs=inp, method="centre", indptr=indptr,
+                       indices=succ[live].astype(np.int32), g_low=g, g_high=g.copy(),
+                       goal_inside=goal_inside, goal_meets=goal_meets,
+                       avoid_inside=avoid_inside, avoid_meets=avoid_meets,
+                       build_seconds=time.perf_counter() - t0)
 
 
 def _default_memory_limit() -> int:

@@ -1,0 +1,167 @@
+"""The two Bellman operators of Sigma_D (Eq. 18-19), rounded outward, over all pairs or a batch.
+
+``q_low`` is backed up with ``g_low`` and the least successor value, ``q_high`` with ``g_high``
+and the greatest; terminal cells contribute their terminal values (docs/abstraction.md). Every
+product and sum is rounded down for ``q_low`` and up for ``q_high``, so the computed iterates
+never cross the exact ones. Solvers (exact iteration, the worst-case game, Q-learning) share
+this module so that they agree on what the tables mean.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from certq.abstraction import Abstraction
+from certq.interval import down, up
+
+
+def check_gamma(gamma: object) -> float:
+    """gamma must lie in (0, 1): Theorem 2's contraction."""
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float, np.floating)) \
+            or not 0.0 < float(gamma) < 1.0:
+        raise ValueError(f"gamma must be a number in (0, 1), got {gamma!r}")
+    return float(gamma)
+
+
+@dataclass(frozen=True)
+class Terminal:
+    """Terminal values of an abstraction for one discount factor."""
+
+    v_out: float  # value of leaving the state box
+    v_avoid: float  # value of entering an avoid box
+    lo_term: np.ndarray  # (n_cells,) least terminal value a cell may hold, +inf if none
+    hi_term: np.ndarray  # (n_cells,) greatest, -inf if none
+    fully: np.ndarray  # (n_cells,) every point of the cell is terminal
+
+
+def terminal_values(abst: Abstraction, gamma: float) -> Terminal:
+    """Terminal values of Model(outside_value, avoid_value); ``None`` means min g_low/(1-gamma).
+
+    The default is a definition of the true problem, not an estimate, so it needs no rounding:
+    the true system and both tables use the same float.
+    """
+    gamma = check_gamma(gamma)
+    live = ~abst.terminal
+    lowest = float(np.min(abst.g_low[live])) if live.any() else 0.0
+    default = lowest / (1.0 - gamma)
+    model = abst.model
+    v_out = default if model.outside_value is None else model.outside_value
+    v_avoid = default if model.avoid_value is None else model.avoid_value
+    lo_term = np.full(abst.n_cells, np.inf)
+    hi_term = np.full(abst.n_cells, -np.inf)
+    lo_term[abst.avoid_meets] = v_avoid
+    hi_term[abst.avoid_meets] = v_avoid
+    goal = abst.goal_meets & ~abst.avoid_inside
+    lo_term[goal] = np.minimum(lo_term[goal], 0.0)
+    hi_term[goal] = np.maximum(hi_term[goal], 0.0)
+    return Terminal(float(v_out), float(v_avoid), lo_term, hi_term, abst.terminal.copy())
+
+
+class Backup:
+    """Outward-rounded Bellman backups of both tables for one abstraction and discount."""
+
+    def __init__(self, abst: Abstraction, gamma: float) -> None:
+        self.abstraction = abst
+        self.gamma = check_gamma(gamma)
+        self.terminal = terminal_values(abst, self.gamma)
+        counts = np.diff(abst.indptr)
+        self._live = np.flatnonzero(counts > 0)  # pairs with successors
+        self._starts = abst.indptr[:-1][self._live].astype(np.int64)
+        self._g_low = abst.g_low.reshape(-1)
+        self._g_high = abst.g_high.reshape(-1)
+        self._lo_term = np.repeat(self.terminal.lo_term, abst.n_inputs)
+        self._hi_term = np.repeat(self.terminal.hi_term, abst.n_inputs)
+        self._pseudo = np.array([self.terminal.v_out, 0.0])  # OUTSIDE, GOAL
+
+    def initial(self, init: float) -> tuple[np.ndarray, np.ndarray]:
+        """The 0-th iterates: ``init`` as the Bellman part, terminal values mixed in."""
+        abst = self.abstraction
+        bellman = np.where(np.repeat(self.terminal.fully, abst.n_inputs), np.nan, float(init))
+        return self._combine(bellman, bellman, np.arange(abst.n_pairs))
+
+    def _combine(self, low: np.ndarray, high: np.ndarray, pairs: np.ndarray):
+        """Mix Bellman parts (NaN where dropped) with the terminal values of their cells."""
+        shape = (self.abstraction.n_cells, self.abstraction.n_inputs)
+        ql = np.fmin(self._lo_term[pairs], low)
+        qh = np.fmax(self._hi_term[pairs], high)
+        if pairs.size == self.abstraction.n_pairs:
+            return ql.reshape(shape), qh.reshape(shape)
+        return ql, qh
+
+    def values(self, q_low: np.ndarray, q_high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Successor values v(s') = max_a q(s', a), with OUTSIDE and GOAL appended."""
+        return (np.concatenate([q_low.max(axis=1), self._pseudo]),
+                np.concatenate([q_high.max(axis=1), self._pseudo]))
+
+    def sweep(self, q_low: np.ndarray, q_high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One synchronous backup of every pair of both tables."""
+        abst = self.abstraction
+        v_low, v_high = self.values(q_low, q_high)
+        low = np.full(abst.n_pairs, np.nan)
+        high = np.full(abst.n_pairs, np.nan)
+        if self._live.size:
+            worst = np.minimum.reduceat(v_low[abst.indices], self._starts)
+            best = np.maximum.reduceat(v_high[abst.indices], self._starts)
+            low[self._live] = self._bellman_low(worst, self._live)
+            high[self._live] = self._bellman_high(best, self._live)
+        return self._combine(low, high, np.arange(abst.n_pairs))
+
+    def _bellman_low(self, worst: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+        with np.errstate(invalid="ignore"):
+            return down(self._g_low[pairs] + down(self.gamma * worst))
+
+    def _bellman_high(self, best: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+        with np.errstate(invalid="ignore"):
+            return up(self._g_high[pairs] + up(self.gamma * best))
+
+    def targets(self, pairs: np.ndarray, q_low: np.ndarray,
+                q_high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Backed-up values of a batch of pairs (flat ids), reading only their successors.
+
+        This is the target of Algorithm 3: every successor is observed, the lower table takes
+        the least successor value and the upper table the greatest.
+        """
+        abst = self.abstraction
+        pairs = np.asarray(pairs, np.int64)
+        lo = abst.indptr[pairs].astype(np.int64)
+        n = abst.indptr[pairs + 1].astype(np.int64) - lo
+        low = np.full(pairs.size, np.nan)
+        high = np.full(pairs.size, np.nan)
+        has = n > 0
+        if has.any():
+            lo_h, n_h = lo[has], n[has]
+            seg = np.cumsum(n_h) - n_h
+            pos = np.repeat(lo_h - seg, n_h) + np.arange(int(n_h.sum()))
+            succ = abst.indices[pos]
+            cells = np.minimum(succ, abst.n_cells - 1)
+            real = succ < abst.n_cells
+            pseudo = self._pseudo[np.maximum(succ - abst.n_cells, 0)]
+            v_low = np.where(real, q_low[cells].max(axis=1), pseudo)
+            v_high = np.where(real, q_high[cells].max(axis=1), pseudo)
+            low[has] = self._bellman_low(np.minimum.reduceat(v_low, seg), pairs[has])
+            high[has] = self._bellman_high(np.maximum.reduceat(v_high, seg), pairs[has])
+        return self._combine(low, high, pairs)
+
+    def residuals(self, q_low: np.ndarray, q_high: np.ndarray) -> tuple[float, float]:
+        """max |q - T q| of each table: the distance to its fixed point is at most this/(1-gamma)."""
+        nl, nh = self.sweep(q_low, q_high)
+        return _max_gap(nl, q_low), _max_gap(nh, q_high)
+
+
+def _max_gap(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest |a - b|, rounded up; equal infinities count as 0."""
+    with np.errstate(invalid="ignore"):
+        d = np.abs(a - b)
+    d[(a == b)] = 0.0
+    return float(up(np.max(d))) if d.size else 0.0
+
+
+def sound_shift(q: np.ndarray, residual: float, gamma: float, side: str) -> np.ndarray:
+    """A table moved outward by residual / (1 - gamma): a bound on the exact fixed point.
+
+    For a gamma-contraction T with fixed point q*, |q - q*| <= |q - T q| / (1 - gamma).
+    """
+    margin = up(np.float64(residual) / down(np.float64(1.0 - gamma)))
+    return down(q - margin) if side == "low" else up(q + margin)
