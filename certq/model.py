@@ -8,6 +8,8 @@ every operation in the dynamics and reward tapes has a verified interval rule.
 from __future__ import annotations
 
 import math
+import numbers
+import re
 from functools import cached_property
 from typing import Sequence
 
@@ -27,7 +29,23 @@ def _symbols(arg: object, what: str) -> ca.SX:
         raise ValueError(f"{what} must be a non-empty column vector, got shape {arg.shape}")
     if not all(arg[i].is_symbolic() for i in range(arg.numel())):
         raise ValueError(f"{what} must hold only plain symbols (casadi.SX.sym), not expressions")
+    if len(_ids(arg)) != arg.numel():
+        raise ValueError(f"{what} holds the same symbol more than once")
     return arg
+
+
+def _ids(expr: ca.SX) -> dict[int, str]:
+    """The symbols of an expression by identity (CasADi node), with their names.
+
+    Names do not identify symbols: two ``SX.sym("x")`` calls make two different symbols.
+    """
+    return {s.element_hash(): str(s) for s in ca.symvar(expr)}
+
+
+def _identifier(name: str) -> str:
+    """A CasADi Function name made from a model name: letters, digits and single underscores."""
+    ident = "_".join(re.findall(r"[A-Za-z0-9]+", name))
+    return ident if ident[:1].isalpha() else f"m{ident}"
 
 
 def _box(arg: object, dim: int, what: str, strict: bool = True) -> Box:
@@ -56,20 +74,31 @@ def _box(arg: object, dim: int, what: str, strict: bool = True) -> Box:
 
 
 def _expression(arg: object, x: ca.SX, u: ca.SX, rows: int, what: str) -> ca.SX:
-    """An SX expression of shape (rows, 1) in x and u only, from SX, numbers or a Function."""
+    """An SX expression of shape (rows, 1) in x and u only, from SX, numbers, a list of
+    either, or a Function of (x, u)."""
     if isinstance(arg, ca.Function):
         if arg.n_in() != 2 or arg.n_out() != 1:
             raise ValueError(f"{what}: a casadi.Function must map (x, u) to one output, "
                              f"it has {arg.n_in()} inputs and {arg.n_out()} outputs")
+        if arg.numel_in(0) != x.numel() or arg.numel_in(1) != u.numel():
+            raise ValueError(f"{what}: the casadi.Function takes inputs of shapes "
+                             f"{arg.size_in(0)} and {arg.size_in(1)}, but x has "
+                             f"{x.numel()} and u {u.numel()} entries")
         try:
             arg = arg(x, u)
         except RuntimeError as err:
             raise ValueError(f"{what}: the casadi.Function cannot be called with x and u: "
                              f"{str(err).splitlines()[-1]}") from None
+    if isinstance(arg, (list, tuple)):
+        try:
+            arg = ca.vertcat(*arg)
+        except (TypeError, NotImplementedError, RuntimeError):
+            raise TypeError(f"{what}: a list must hold numbers or SX expressions, "
+                            f"got {arg!r}") from None
     if isinstance(arg, ca.MX):
         raise TypeError(f"{what} is a casadi.MX expression; certq needs SX (build it from "
                         f"casadi.SX.sym symbols, or pass a Function that expands to SX)")
-    if isinstance(arg, (int, float, np.floating, np.integer, ca.DM, np.ndarray, list)):
+    if isinstance(arg, (int, float, np.floating, np.integer, ca.DM, np.ndarray)):
         try:
             arg = ca.SX(ca.DM(np.asarray(arg, dtype=float).reshape(-1, 1)))
         except (TypeError, ValueError, RuntimeError):
@@ -81,8 +110,8 @@ def _expression(arg: object, x: ca.SX, u: ca.SX, rows: int, what: str) -> ca.SX:
         raise ValueError(f"{what} must have {rows} entr{'y' if rows == 1 else 'ies'}, "
                          f"got shape {arg.shape}")
     arg = ca.reshape(arg, rows, 1)
-    allowed = {str(s) for s in ca.symvar(ca.vertcat(x, u))}
-    free = sorted({str(s) for s in ca.symvar(arg)} - allowed)
+    allowed = _ids(ca.vertcat(x, u))
+    free = sorted(name for key, name in _ids(arg).items() if key not in allowed)
     if free:
         raise ValueError(f"{what} uses symbols that are neither states nor inputs: "
                          f"{', '.join(free)}")
@@ -121,6 +150,16 @@ class Model:
             box. ``None`` (default) means "as bad as anything": the lowest reward forever,
             min g / (1 - gamma), fixed once gamma is known.
         name: used in reports and saved files.
+
+    Raises:
+        TypeError: an argument is the wrong kind of object: x or u not ``casadi.SX``,
+            dynamics or reward ``casadi.MX`` or not an expression, avoid not a list,
+            name not a string.
+        ValueError: an argument has a wrong value: a bound that is not finite or not
+            ordered, a wrong length or shape, an expression with a free symbol, an
+            operation without an interval rule (:class:`certq.inclusion.UnsupportedOperation`),
+            dt, substeps, outside_value or avoid_value not a number in range. Each message
+            names the argument.
     """
 
     def __init__(self, x: ca.SX, u: ca.SX, dynamics: object, state_bounds: Sequence,
@@ -133,9 +172,10 @@ class Model:
         self.name = name
         self.x = _symbols(x, "x")
         self.u = _symbols(u, "u")
-        shared = {str(s) for s in ca.symvar(x)} & {str(s) for s in ca.symvar(u)}
+        x_ids = _ids(x)
+        shared = sorted(name for key, name in _ids(u).items() if key in x_ids)
         if shared:
-            raise ValueError(f"x and u share symbols: {', '.join(sorted(shared))}")
+            raise ValueError(f"x and u share symbols: {', '.join(shared)}")
         self.n, self.m = x.numel(), u.numel()
         self.state_bounds = _box(state_bounds, self.n, "state_bounds")
         self.input_bounds = _box(input_bounds, self.m, "input_bounds", strict=False)
@@ -143,7 +183,7 @@ class Model:
                 or substeps < 1:
             raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
         self.substeps = int(substeps)
-        if dt is not None and (isinstance(dt, bool) or not isinstance(dt, (int, float))
+        if dt is not None and (isinstance(dt, bool) or not isinstance(dt, numbers.Real)
                                or not math.isfinite(dt) or dt <= 0):
             raise ValueError(f"dt must be a positive finite number or None, got {dt!r}")
         self.dt = None if dt is None else float(dt)
@@ -154,14 +194,22 @@ class Model:
         self.next_state = expr
         self.reward = _expression(reward, x, u, 1, "reward")
         self.goal = None if goal is None else _box(goal, self.n, "goal", strict=False)
+        if avoid is None:
+            avoid = ()
         if isinstance(avoid, (str, bytes)) or not isinstance(avoid, (list, tuple)):
             raise TypeError(f"avoid must be a list of (lo, hi) boxes, got {type(avoid).__name__}")
-        self.avoid = [_box(b, self.n, f"avoid[{i}]", strict=False) for i, b in enumerate(avoid)]
+        try:
+            self.avoid = [_box(b, self.n, f"avoid[{i}]", strict=False)
+                          for i, b in enumerate(avoid)]
+        except ValueError as err:
+            raise ValueError(f"{err} (avoid is a list of boxes: avoid=[(lo, hi), ...])") from None
         self.outside_value = _optional_value(outside_value, "outside_value")
         self.avoid_value = _optional_value(avoid_value, "avoid_value")
-        self.dynamics_function = ca.Function(f"{name}_f", [x, u], [self.next_state],
+        ident = _identifier(name)
+        self.dynamics_function = ca.Function(f"{ident}_f", [x, u], [self.next_state],
                                              ["x", "u"], ["x_next"])
-        self.reward_function = ca.Function(f"{name}_g", [x, u], [self.reward], ["x", "u"], ["g"])
+        self.reward_function = ca.Function(f"{ident}_g", [x, u], [self.reward],
+                                           ["x", "u"], ["g"])
         check_supported(self.dynamics_function, "dynamics")
         check_supported(self.reward_function, "reward")
         z = ca.vertcat(x, u)
@@ -177,11 +225,7 @@ class Model:
     # --------------------------------------------------------------- true system
     def step(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         """The true discrete-time map on many points: (N, n), (N, m) -> (N, n)."""
-        X = np.atleast_2d(np.asarray(X, float))
-        U = np.atleast_2d(np.asarray(U, float))
-        if X.shape[1] != self.n or U.shape[1] != self.m or len(X) != len(U):
-            raise ValueError(f"step needs X of shape (N, {self.n}) and U of shape (N, {self.m}), "
-                             f"got {X.shape} and {U.shape}")
+        X, U = self._points(X, U, "step")
         if len(X) == 0:
             return np.empty((0, self.n))
         out = self.dynamics_function(X.T, U.T)
@@ -189,17 +233,30 @@ class Model:
 
     def reward_at(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         """g(x, u) on many points: (N, n), (N, m) -> (N,)."""
-        X = np.atleast_2d(np.asarray(X, float))
-        U = np.atleast_2d(np.asarray(U, float))
+        X, U = self._points(X, U, "reward_at")
+        if len(X) == 0:
+            return np.empty(0)
         out = np.asarray(self.reward_function(X.T, U.T), float).reshape(-1)
         return np.broadcast_to(out, (len(X),)).copy()
 
+    def _points(self, X: np.ndarray, U: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+        """X and U as (N, n) and (N, m) float arrays; one point may be given as 1-D arrays."""
+        X = np.atleast_2d(np.asarray(X, float))
+        U = np.atleast_2d(np.asarray(U, float))
+        if X.ndim != 2 or U.ndim != 2 or X.shape[1] != self.n or U.shape[1] != self.m \
+                or len(X) != len(U):
+            raise ValueError(f"{what} needs X of shape (N, {self.n}) and U of shape "
+                             f"(N, {self.m}), got {X.shape} and {U.shape}")
+        return X, U
+
     def in_goal(self, X: np.ndarray) -> np.ndarray:
         """Which points lie in the (closed) goal box."""
+        X = np.atleast_2d(np.asarray(X, float))
         return _in_box(X, self.goal) if self.goal is not None else np.zeros(len(X), bool)
 
     def in_avoid(self, X: np.ndarray) -> np.ndarray:
         """Which points lie in some (closed) avoid box."""
+        X = np.atleast_2d(np.asarray(X, float))
         hit = np.zeros(len(X), bool)
         for b in self.avoid:
             hit |= _in_box(X, b)
@@ -232,7 +289,7 @@ class Model:
 def _optional_value(v: object, what: str) -> float | None:
     if v is None:
         return None
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or math.isnan(v) \
+    if isinstance(v, bool) or not isinstance(v, numbers.Real) or math.isnan(v) \
             or v == math.inf:
         raise ValueError(f"{what} must be a number (or -inf, or None), got {v!r}")
     return float(v)
