@@ -377,20 +377,25 @@ def _expand(grid: Grid, first: list[np.ndarray], span: list[np.ndarray], n_in: n
 def _expand_piece(grid: Grid, first: list[np.ndarray], span: list[np.ndarray],
                   n_in: np.ndarray, out_marker: np.ndarray, goal_marker: np.ndarray,
                   indptr: np.ndarray, indices: np.ndarray, p0: int) -> None:
-    starts = indptr[p0:p0 + n_in.size]
-    total = int(n_in.sum())
-    if total:
-        pair = np.repeat(np.arange(n_in.size), n_in)
-        offset = np.arange(total, dtype=np.int64) - np.repeat(np.cumsum(n_in) - n_in, n_in)
-        pos = starts[pair] + offset
-        flat = np.zeros(total, np.int64)
-        stride = 1
-        for k in reversed(range(grid.dim)):
-            sp = span[k][pair]
-            flat += (first[k][pair] + offset % sp) * stride
-            offset //= sp
-            stride *= grid.shape[k]
-        indices[pos] = flat
+    """Pairs with the same span shape share one table of flat offsets: one broadcast each."""
+    starts = indptr[p0:p0 + n_in.size].astype(np.int64)
+    strides = np.cumprod((grid.shape[1:] + (1,))[::-1])[::-1]
+    base = sum(f.astype(np.int64) * int(st) for f, st in zip(first, strides))
+    key = np.zeros(n_in.size, np.int64)
+    for sp in span:
+        key = key * (int(sp.max(initial=1)) + 1) + sp
+    key[n_in == 0] = -1
+    order = np.argsort(key, kind="stable")
+    sorted_key = key[order]
+    cuts = np.flatnonzero(np.diff(sorted_key)) + 1
+    for group in np.split(order, cuts):
+        p = group[0]
+        if n_in[p] == 0:
+            continue
+        shape = tuple(int(sp[p]) for sp in span)
+        offsets = np.ravel_multi_index(np.indices(shape).reshape(len(shape), -1), grid.shape)
+        pos = starts[group][:, None] + np.arange(offsets.size)
+        indices[pos] = base[group][:, None] + offsets
     n_cells = grid.size
     indices[(starts + n_in)[out_marker]] = n_cells
     indices[(starts + n_in + out_marker)[goal_marker]] = n_cells + 1

@@ -53,10 +53,11 @@ class Grid:
     """A uniform grid of ``prod(counts)`` closed cells over the box [lo, hi], C-order ids."""
 
     def __init__(self, lo: np.ndarray, hi: np.ndarray, counts: object = None,
-                 widths: object = None) -> None:
+                 widths: object = None, names: tuple[str, str, str] = ("state grid", "cells", "eta")
+                 ) -> None:
         self.lo = np.asarray(lo, float)
         self.hi = np.asarray(hi, float)
-        self.counts = _counts(self.lo, self.hi, counts, widths, "state grid", "cells", "eta")
+        self.counts = _counts(self.lo, self.hi, counts, widths, *names)
         self.shape = tuple(int(c) for c in self.counts)
         self.size = int(np.prod(self.counts))
         self.dim = self.lo.size
@@ -151,7 +152,7 @@ class InputSet:
         else:
             if np.any(lo == hi):
                 raise ValueError("an input box with lo == hi needs input_values=, not a grid")
-            g = Grid(lo, hi, counts, widths)
+            g = Grid(lo, hi, counts, widths, ("input grid", "inputs", "mu"))
             self.grid = g
             ids = np.arange(g.size)
             self.lo, self.hi = g.cell_bounds(ids)
