@@ -14,7 +14,9 @@ Methods (all sound; they differ in tightness):
 * ``"jacobian"`` (default): per-dimension radii r_i = sum_j sup|df_i/dx_j| h_j
   + sum_k sup|df_i/du_k| w_k around an enclosure of f(centre, input centre);
 * ``"interval"``: the natural interval image of the pair's box;
-* ``"hybrid"``: the intersection of the two boxes above;
+* ``"hybrid"``: the intersection of the two boxes above (the ball methods and "jacobian" take
+  this intersection too wherever the interval image is computed anyway, i.e. for tapes that
+  may jump or be undefined);
 * ``"lipschitz"``: the paper's ball f(s_c, a_c) + (L_fx eta + L_fu mu) B in the infinity
   norm, with global constants bounded over the whole domain (or given);
 * ``"local-lipschitz"``: the same ball with the constants bounded cell by cell.
@@ -287,9 +289,9 @@ def _successor_boxes(model: Model, rows: _Rows, inputs: InputSet, method: str,
         if image is not None:
             for i in range(n):
                 i_lo, i_hi = image.entry(i)
-                lo, hi = lo_out[i], hi_out[i]
-                if method == "hybrid":
-                    lo, hi = np.maximum(lo, i_lo), np.minimum(hi, i_hi)
+                # Both boxes hold the image: where the interval image is at hand anyway, the
+                # intersection is free (this is what "hybrid" always computes).
+                lo, hi = np.maximum(lo_out[i], i_lo), np.minimum(hi_out[i], i_hi)
                 # Where the component may jump, mean-value bounds fail: use its interval image.
                 jump = image.flags(i)[0]
                 lo_out[i] = np.where(jump, i_lo, lo)
@@ -349,7 +351,9 @@ def _overflow(lo: list[np.ndarray], hi: list[np.ndarray], state: tuple, goal: tu
             k_lo = lo[k] if side == 0 else np.maximum(lo[k], s_hi[k])
             k_hi = np.minimum(hi[k], s_lo[k]) if side == 0 else hi[k]
             inside = (k_lo >= g_lo[k]) & (k_hi <= g_hi[k])
-            meets = (k_lo <= g_hi[k]) & (k_hi >= g_lo[k])
+            # The real overflow is open at the face of the state box: the goal must reach past it.
+            beyond = (g_lo[k] < s_lo[k]) if side == 0 else (g_hi[k] > s_hi[k])
+            meets = (k_lo <= g_hi[k]) & (k_hi >= g_lo[k]) & beyond
             for i in range(n):
                 if i != k:
                     inside &= (lo[i] >= g_lo[i]) & (hi[i] <= g_hi[i])
@@ -426,6 +430,11 @@ def abstract(model: Model, cells: object = None, *, eta: object = None, inputs: 
     if lipschitz is not None:
         if method != "lipschitz":
             raise ValueError("lipschitz= is only used by method='lipschitz'")
+        try:
+            lipschitz = tuple(float(v) for v in lipschitz)
+        except (TypeError, ValueError):
+            raise TypeError(f"lipschitz must be a pair of numbers (L_fx, L_fu), "
+                            f"got {lipschitz!r}") from None
         if len(lipschitz) != 2 or not all(np.isfinite(v) and v >= 0 for v in lipschitz):
             raise ValueError(f"lipschitz must be two finite non-negative numbers, got {lipschitz!r}")
     t0 = time.perf_counter()
