@@ -34,12 +34,12 @@ _UNARY_FLAGGED: dict[int, Callable[[Pair, iv.Flags], Pair]] = {
 }
 _BINARY: dict[int, Callable[[Pair, Pair], Pair]] = {
     ca.OP_ADD: iv.add, ca.OP_SUB: iv.sub, ca.OP_MUL: iv.mul, ca.OP_FMIN: iv.fmin,
-    ca.OP_FMAX: iv.fmax, ca.OP_ATAN2: iv.atan2, ca.OP_HYPOT: iv.hypot,
+    ca.OP_FMAX: iv.fmax, ca.OP_HYPOT: iv.hypot,
 }
 _BINARY_FLAGGED: dict[int, Callable[[Pair, Pair, iv.Flags], Pair]] = {
     ca.OP_DIV: iv.div, ca.OP_POW: iv.pow_, ca.OP_CONSTPOW: iv.pow_, ca.OP_LT: iv.lt,
     ca.OP_LE: iv.le, ca.OP_EQ: iv.eq, ca.OP_NE: iv.ne, ca.OP_AND: iv.and_, ca.OP_OR: iv.or_,
-    ca.OP_IF_ELSE_ZERO: iv.if_else_zero,
+    ca.OP_IF_ELSE_ZERO: iv.if_else_zero, ca.OP_ATAN2: iv.atan2,
 }
 _STRUCTURAL = {ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_ASSIGN}
 SUPPORTED_OPS = frozenset(_UNARY) | frozenset(_UNARY_FLAGGED) | frozenset(_BINARY) | \
@@ -120,6 +120,7 @@ class IntervalFunction:
         check_supported(fn, what)
         self.function = fn
         self._program = self._compile(fn)
+        self._fused_halves = {h for ins_ in self._program if ins_.fused for h in ins_.fused}
         self._n_work = fn.sz_w()
         self._offsets = np.cumsum([0] + [fn.nnz_in(i) for i in range(fn.n_in())])
         rows, cols = fn.sparsity_out(0).get_triplet()
@@ -158,7 +159,6 @@ class IntervalFunction:
         no = np.zeros((), bool)
         work: list[tuple | None] = [None] * self._n_work
         keep: dict[int, tuple] = {}  # the (c, a) operands of if_else_zero halves of a pair
-        fused_halves = {h for ins_ in self._program if ins_.fused for h in ins_.fused}
         out: list[Bound | None] = [None] * len(self.positions)
         for k, ins_ in enumerate(self._program):
             op, a, r = ins_.op, ins_.inputs, ins_.outputs
@@ -177,6 +177,18 @@ class IntervalFunction:
                 out[r[1]] = Bound(lo, hi, jump, undefined)
             elif op == ca.OP_ASSIGN:
                 work[r[0]] = work[a[0]]
+            elif ins_.fused is not None:
+                (c, x), (_, y) = keep[ins_.fused[0]], keep[ins_.fused[1]]
+                flags = _branch_flags(c, x, y)
+                lo, hi = iv.select(c[:2], x[:2], y[:2], flags)
+                work[r[0]] = (lo, hi, flags.jump, flags.undefined)
+            elif op == ca.OP_IF_ELSE_ZERO:
+                c, x = work[a[0]], work[a[1]]
+                if k in self._fused_halves:
+                    keep[k] = (c, x)
+                flags = _branch_flags(c, x, (0.0, 0.0, no, no))
+                lo, hi = iv.if_else_zero(c[:2], x[:2], flags)
+                work[r[0]] = (lo, hi, flags.jump, flags.undefined)
             else:
                 operands = [work[i] for i in a]
                 flags = iv.Flags(operands[0][2], operands[0][3])
@@ -184,22 +196,28 @@ class IntervalFunction:
                     flags.jump = flags.jump | o[2]
                     flags.undefined = flags.undefined | o[3]
                 pairs = [(o[0], o[1]) for o in operands]
-                if ins_.fused is not None:
-                    (c, x), (_, y) = keep[ins_.fused[0]], keep[ins_.fused[1]]
-                    lo, hi = iv.select(c, x, y, flags)
-                elif op in _UNARY:
+                if op in _UNARY:
                     lo, hi = _UNARY[op](pairs[0])
                 elif op in _UNARY_FLAGGED:
                     lo, hi = _UNARY_FLAGGED[op](pairs[0], flags)
                 elif op in _BINARY:
                     lo, hi = _BINARY[op](pairs[0], pairs[1])
                 else:
-                    if op == ca.OP_IF_ELSE_ZERO and k in fused_halves:
-                        keep[k] = (pairs[0], pairs[1])
                     lo, hi = _BINARY_FLAGGED[op](pairs[0], pairs[1], flags)
                 work[r[0]] = (lo, hi, flags.jump, flags.undefined)
         zero = np.zeros(())
         return [b if b is not None else Bound(zero, zero, no, no) for b in out]
+
+
+def _branch_flags(c: tuple, a: tuple, b: tuple) -> iv.Flags:
+    """Flags of c ? a : b from (lo, hi, jump, undefined) operands.
+
+    A branch's jumps and domain escapes count only on boxes where it may be taken, so that
+    ``if_else(x > 0, log(x), 0)`` is defined everywhere; :func:`certq.interval.select` adds the
+    jump of an undecided condition.
+    """
+    may_a, may_b = ~iv.zero(c[:2]), ~iv.nonzero(c[:2])
+    return iv.Flags(c[2] | (a[2] & may_a) | (b[2] & may_b), c[3] | (a[3] & may_a) | (b[3] & may_b))
 
 
 def _if_else_pair(raw, source, first: int, second: int) -> tuple[int, int] | None:
@@ -219,7 +237,7 @@ def _if_else_pair(raw, source, first: int, second: int) -> tuple[int, int] | Non
 
 # Operations whose result may jump, and those defined only on part of the real line.
 _JUMP_OPS = frozenset({ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE, ca.OP_NOT, ca.OP_AND, ca.OP_OR,
-                       ca.OP_FLOOR, ca.OP_CEIL, ca.OP_SIGN, ca.OP_IF_ELSE_ZERO})
+                       ca.OP_FLOOR, ca.OP_CEIL, ca.OP_SIGN, ca.OP_IF_ELSE_ZERO, ca.OP_ATAN2})
 _PARTIAL_OPS = frozenset({ca.OP_DIV, ca.OP_INV, ca.OP_LOG, ca.OP_LOG1P, ca.OP_SQRT, ca.OP_POW,
                           ca.OP_CONSTPOW, ca.OP_TAN, ca.OP_ASIN, ca.OP_ACOS, ca.OP_ACOSH,
                           ca.OP_ATANH})

@@ -23,6 +23,7 @@ Pair = tuple[Array, Array]
 
 LIBM_ULPS = 8
 INF = np.inf
+_MAX = np.finfo(float).max
 _PI_HI = np.nextafter(np.pi, INF)
 _HALF_PI_HI = np.nextafter(np.pi / 2, INF)
 _BIG_ANGLE = 1.0e6  # beyond this, trigonometric range reduction is not attempted
@@ -49,23 +50,39 @@ def up(x: Array) -> Array:
     return np.nextafter(x, INF)
 
 
+def _widen_down(x: Array, ulps: float) -> Array:
+    """``x`` lowered by ``ulps`` ulps; a result that overflowed to +inf becomes a finite bound.
+
+    A library result of +inf (or the largest float) stands for a true value near or beyond
+    the largest float, so the largest float, lowered, bounds it from below; -inf stays -inf
+    and NaN stays NaN.
+    """
+    x = np.asarray(x, float)
+    with np.errstate(invalid="ignore", over="ignore"):
+        r = x - ulps * np.abs(np.spacing(x))
+    odd = ~np.isfinite(r)  # x infinite or NaN, or the spacing of +-MAX overflowed
+    if odd.any():
+        top = _MAX - ulps * (_MAX - np.nextafter(_MAX, 0.0))
+        r = np.where(odd, np.where(x >= _MAX, top, np.where(np.isnan(x), np.nan, -INF)), r)
+    return r
+
+
+def _widen_up(x: Array, ulps: float) -> Array:
+    """``x`` raised by ``ulps`` ulps (the mirror image of :func:`_widen_down`)."""
+    return -_widen_down(-np.asarray(x, float), ulps)
+
+
 def _down_libm(x: Array) -> Array:
-    with np.errstate(invalid="ignore"):
-        return x - LIBM_ULPS * np.abs(np.spacing(x))
+    return _widen_down(x, LIBM_ULPS)
 
 
 def _up_libm(x: Array) -> Array:
-    with np.errstate(invalid="ignore"):
-        return x + LIBM_ULPS * np.abs(np.spacing(x))
+    return _widen_up(x, LIBM_ULPS)
 
 
 def _both(a: Array, b: Array) -> Pair:
     a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
     return a, b
-
-
-def _nan_to(x: Array, value: float) -> Array:
-    return np.where(np.isnan(x), value, x)
 
 
 def hull(a: Pair, b: Pair) -> Pair:
@@ -99,15 +116,20 @@ def neg(a: Pair) -> Pair:
 
 
 def twice(a: Pair) -> Pair:
+    """2a is exact except on overflow, where the lower bound must stay finite (and vice versa)."""
     with np.errstate(over="ignore"):
-        return 2.0 * a[0], 2.0 * a[1]
+        lo, hi = 2.0 * np.asarray(a[0], float), 2.0 * np.asarray(a[1], float)
+    return np.where(np.isfinite(a[0]), np.clip(lo, -INF, _MAX), lo), \
+        np.where(np.isfinite(a[1]), np.clip(hi, -_MAX, INF), hi)
 
 
 def mul(a: Pair, b: Pair) -> Pair:
-    """Corner products; 0 * inf counts as 0 (a real zero times any real is zero)."""
+    """Corner products; 0 * inf counts as 0 (a real zero times any real is zero).
+
+    Only a zero factor clears a NaN: a NaN bound stands for an unknown value and must survive.
+    """
     with np.errstate(invalid="ignore", over="ignore"):
-        p = [a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]]
-    p = [_nan_to(x, 0.0) for x in p]
+        p = [np.where((x == 0) | (y == 0), 0.0, x * y) for x in a for y in b]
     lo = np.minimum(np.minimum(p[0], p[1]), np.minimum(p[2], p[3]))
     hi = np.maximum(np.maximum(p[0], p[1]), np.maximum(p[2], p[3]))
     return down(lo), up(hi)
@@ -197,10 +219,14 @@ def asin(a: Pair, flags: Flags) -> Pair:
 
 
 def acos(a: Pair, flags: Flags) -> Pair:
-    """acos is decreasing on [-1, 1]: acos(-x) = pi - acos(x), done by enclosure of asin."""
-    lo, hi = asin(a, flags)
-    return np.maximum(down(np.pi / 2 - hi) - 2 * np.spacing(np.pi), 0.0), \
-        np.minimum(up(_HALF_PI_HI - lo) + 2 * np.spacing(np.pi), _PI_HI)
+    """acos is decreasing on [-1, 1]; evaluated directly, as pi/2 - asin loses all relative
+    accuracy near x = 1, where acos is tiny."""
+    lo, hi = np.asarray(a[0], float), np.asarray(a[1], float)
+    empty = (hi < -1.0) | (lo > 1.0)
+    c_lo, c_hi = _domain(a, -1.0, 1.0, flags)
+    r_lo = np.clip(_down_libm(np.arccos(c_hi)), 0.0, _PI_HI)
+    r_hi = np.clip(_up_libm(np.arccos(c_lo)), 0.0, _PI_HI)
+    return _empty_to_whole((r_lo, r_hi), empty)
 
 
 def atan(a: Pair) -> Pair:
@@ -274,29 +300,33 @@ def fmax(a: Pair, b: Pair) -> Pair:
 
 # ------------------------------------------------------------------------------ powers
 def _int_power(a: Pair, n: int, flags: Flags) -> Pair:
-    """x**n for an integer n, by monotonicity in |x| (even n) or in x (odd n)."""
+    """x**n for an integer n, by monotonicity: x**n is monotone on any interval that does not
+    hold 0, and an even power straddling 0 has its minimum 0 there. A negative power is
+    evaluated directly (not as 1 / x**-n, whose denominator may underflow to 0) and is
+    undefined where the interval holds 0."""
     if n == 0:
         one = np.ones_like(np.asarray(a[0], float))
         return one, one
-    if n < 0:
-        return inv(_int_power(a, -n, flags), flags)
     lo, hi = _both(*a)
-    with np.errstate(over="ignore"):
-        pl, ph = lo**n, hi**n  # error of integer power by repeated squaring: < n ulp
-    k = float(2 * n + LIBM_ULPS)
-    widen_lo = lambda v: v - k * np.abs(np.spacing(v))  # noqa: E731
-    widen_hi = lambda v: v + k * np.abs(np.spacing(v))  # noqa: E731
-    if n % 2 == 1:
-        return widen_lo(pl), widen_hi(ph)
-    straddle = (lo < 0) & (hi > 0)
-    small = np.where(straddle, 0.0, np.maximum(widen_lo(np.minimum(pl, ph)), 0.0))
-    return small, widen_hi(np.maximum(pl, ph))
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        pl, ph = lo**n, hi**n  # libm pow: < 1 ulp; the widening leaves room to spare
+    k = float(2 * abs(n) + LIBM_ULPS)
+    r_lo = _widen_down(np.minimum(pl, ph), k)
+    r_hi = _widen_up(np.maximum(pl, ph), k)
+    if n % 2 == 0:
+        r_lo = np.where((lo < 0) & (hi > 0), 0.0, np.maximum(r_lo, 0.0))
+    if n > 0:
+        return r_lo, r_hi
+    has_zero = (lo <= 0) & (hi >= 0)
+    flags.undefined = flags.undefined | has_zero
+    return np.where(has_zero, -INF, r_lo), np.where(has_zero, INF, r_hi)
 
 
 def pow_(a: Pair, b: Pair, flags: Flags) -> Pair:
     """a**b: integer exponents exactly by case; otherwise a > 0 by the four corners."""
     blo, bhi = np.asarray(b[0], float), np.asarray(b[1], float)
-    if blo.ndim == 0 and blo == bhi and float(blo).is_integer() and abs(float(blo)) <= 64:
+    if blo.ndim == 0 and bhi.ndim == 0 and blo == bhi and float(blo).is_integer() \
+            and abs(float(blo)) <= 64:
         return _int_power(a, int(blo), flags)
     lo, hi = _both(*a)
     positive_exp = np.asarray(blo > 0)
@@ -313,7 +343,11 @@ def pow_(a: Pair, b: Pair, flags: Flags) -> Pair:
 
 # ------------------------------------------------------------------------ trigonometry
 def _holds_point(lo: Array, hi: Array, phase: float, period: float) -> Array:
-    """Whether [lo, hi] may hold phase + k * period for an integer k (erring towards yes)."""
+    """Whether [lo, hi] may hold phase + k * period for an integer k (erring towards yes).
+
+    For |lo|, |hi| <= _BIG_ANGLE the rounding in t (and in the float phase and period) stays
+    below 1e-10 periods, so the slack of 1e-9 periods never misses a real extremum or pole.
+    """
     slack = 1e-9
     t_lo = (lo - phase) / period
     t_hi = (hi - phase) / period
@@ -354,15 +388,23 @@ def tan(a: Pair, flags: Flags) -> Pair:
     return np.where(pole, -INF, r_lo), np.where(pole, INF, r_hi)
 
 
-def atan2(y: Pair, x: Pair) -> Pair:
-    """Angle of (x, y): corner angles unless the box meets the origin or the cut x < 0, y = 0."""
+def atan2(y: Pair, x: Pair, flags: Flags | None = None) -> Pair:
+    """Angle of (x, y): corner angles unless the box meets the origin or crosses the cut.
+
+    The angle jumps from -pi to pi where y reaches 0 from below with x < 0, and every angle
+    meets at the origin; such boxes are marked in ``flags.jump`` (a mean-value bound from the
+    bounded derivative would miss the jump). y = 0 itself has angle pi (0 is +0 in the reals).
+    """
     ylo, yhi = _both(*y)
     xlo, xhi = _both(*x)
-    ylo, xlo = np.broadcast_arrays(ylo, xlo)
-    yhi, xhi = np.broadcast_arrays(yhi, xhi)
-    cut = (xlo < 0) & (ylo <= 0) & (yhi >= 0)
+    ylo, xlo = np.broadcast_arrays(ylo + 0.0, xlo + 0.0)  # + 0.0 turns -0.0 into +0.0
+    yhi, xhi = np.broadcast_arrays(yhi + 0.0, xhi + 0.0)
+    cut = (xlo < 0) & (ylo < 0) & (yhi >= 0)
     origin = (xlo <= 0) & (xhi >= 0) & (ylo <= 0) & (yhi >= 0)
-    whole = cut | origin | ~np.isfinite(xlo + xhi + ylo + yhi)
+    ends = (xlo, xhi, ylo, yhi)
+    if flags is not None:
+        flags.jump = flags.jump | cut | origin | np.any([np.isnan(e) for e in ends], axis=0)
+    whole = cut | origin | ~np.all([np.isfinite(e) for e in ends], axis=0)
     c = [np.arctan2(yy, xx) for yy in (ylo, yhi) for xx in (xlo, xhi)]
     lo = np.maximum(_down_libm(np.minimum(np.minimum(c[0], c[1]), np.minimum(c[2], c[3]))), -_PI_HI)
     hi = np.minimum(_up_libm(np.maximum(np.maximum(c[0], c[1]), np.maximum(c[2], c[3]))), _PI_HI)

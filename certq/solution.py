@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import os
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -9,6 +13,12 @@ import numpy as np
 
 from certq.abstraction import Abstraction
 from certq.bellman import Backup, sound_shift
+from certq.controller import Controller, policy
+
+FORMAT = "certq-solution"
+FORMAT_VERSION = 1
+_KEYS = {"model", "cells", "state_bounds", "inputs", "method", "digest", "gamma", "solver",
+         "iterations", "residual_low", "residual_high", "init", "history"}
 
 
 @dataclass(eq=False)
@@ -16,9 +26,11 @@ class Solution:
     """q_low and q_high over (cell, input) pairs of one abstraction.
 
     ``residual_low`` / ``residual_high`` are max |q - T q| for each table (exact Bellman
-    operators of docs/abstraction.md); they are 0 for exact iterates and fixed points found by a
-    game. ``sound_low`` / ``sound_high`` move the tables outward by residual / (1 - gamma), which
-    makes them bounds of the exact fixed points whatever solver produced them.
+    operators of docs/abstraction.md): a few ulps for fixed points found by a game, the last
+    change for value iteration. ``sound_low`` / ``sound_high`` move the tables outward by
+    residual / (1 - gamma), which makes them bounds of the exact fixed points whatever solver
+    produced them. ``iterations`` counts sweeps (``"vi"``), the longest time to the goal
+    (``"game"``) or table updates (learning).
     """
 
     abstraction: Abstraction
@@ -31,6 +43,11 @@ class Solution:
     residual_high: float
     init: float = 0.0
     history: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def sound(self) -> bool:
+        """Whether the abstraction over-approximates the system (False for the baseline)."""
+        return self.abstraction.sound
 
     @property
     def v_low(self) -> np.ndarray:
@@ -53,3 +70,84 @@ class Solution:
     @property
     def sound_high(self) -> np.ndarray:
         return sound_shift(self.q_high, self.residual_high, self.gamma, "high")
+
+    def controller(self, kind: str = "certified") -> Controller:
+        """The refined state feedback of one of ``certq.controller.KINDS``."""
+        return Controller(self.abstraction, policy(self.q_low, self.q_high, kind), kind)
+
+    # -------------------------------------------------------------------- files
+    def _metadata(self) -> dict:
+        from certq import __version__
+
+        abst = self.abstraction
+        return {
+            "format": FORMAT, "format_version": FORMAT_VERSION, "certq_version": __version__,
+            "model": abst.model.name, "cells": list(abst.grid.shape),
+            "state_bounds": [abst.grid.lo.tolist(), abst.grid.hi.tolist()],
+            "inputs": [abst.inputs.lo.tolist(), abst.inputs.hi.tolist()],
+            "method": abst.method, "digest": abst.digest, "gamma": self.gamma,
+            "solver": self.solver, "iterations": self.iterations,
+            "residual_low": self.residual_low, "residual_high": self.residual_high,
+            "init": self.init, "history": sorted(self.history),
+        }
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the tables, the history and the metadata (JSON) to one ``.npz`` file."""
+        arrays = {f"history_{k}": np.asarray(v) for k, v in self.history.items()}
+        with open(path, "wb") as fh:
+            np.savez(fh, q_low=self.q_low, q_high=self.q_high,
+                     meta=np.array(json.dumps(self._metadata())), **arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, abst: Abstraction) -> Solution:
+        """Read a file written by :meth:`save`, for the abstraction it was computed on.
+
+        Raises ValueError if the file is damaged or not a certq solution, or if the model,
+        grid, input set, method or relation of ``abst`` differ from the saved ones.
+        """
+        if not isinstance(abst, Abstraction):
+            raise TypeError(f"abst must be a certq.Abstraction, got {type(abst).__name__}")
+        name = os.fspath(path)
+        try:
+            data = np.load(path, allow_pickle=False)
+            if not isinstance(data, np.lib.npyio.NpzFile):
+                raise ValueError("not an .npz archive")
+            with data:
+                arrays = {k: data[k] for k in data.files}
+            meta = json.loads(str(arrays.pop("meta"))) if "meta" in arrays else None
+        except FileNotFoundError:
+            raise
+        except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile, zlib.error) as err:
+            raise ValueError(f"{name!r} is damaged or not a certq solution file: {err}") from None
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT \
+                or not {"q_low", "q_high"} <= arrays.keys():
+            raise ValueError(f"{name!r} is not a certq solution file")
+        missing = (_KEYS - meta.keys()) | \
+            ({f"history_{k}" for k in meta.get("history", [])} - arrays.keys())
+        if missing:
+            raise ValueError(f"{name!r} is damaged: missing {', '.join(sorted(missing))}")
+        _check_match(meta, abst, name)
+        shape = (abst.n_cells, abst.n_inputs)
+        if arrays["q_low"].shape != shape or arrays["q_high"].shape != shape:
+            raise ValueError(f"{name!r} is damaged: tables of shape "
+                             f"{arrays['q_low'].shape}, expected {shape}")
+        history = {k: arrays[f"history_{k}"] for k in meta["history"]}
+        return cls(abst, meta["gamma"], arrays["q_low"], arrays["q_high"], meta["solver"],
+                   meta["iterations"], meta["residual_low"], meta["residual_high"],
+                   meta["init"], history)
+
+
+def _check_match(meta: dict, abst: Abstraction, path: str) -> None:
+    """Refuse a saved solution whose abstraction is not ``abst``, saying what differs."""
+    checks = [
+        ("model", meta["model"], abst.model.name),
+        ("grid (cells per dimension)", meta["cells"], list(abst.grid.shape)),
+        ("state bounds", meta["state_bounds"], [abst.grid.lo.tolist(), abst.grid.hi.tolist()]),
+        ("input set", meta["inputs"], [abst.inputs.lo.tolist(), abst.inputs.hi.tolist()]),
+        ("abstraction method", meta["method"], abst.method),
+        ("abstraction digest (transitions or rewards)", meta["digest"], abst.digest),
+    ]
+    for what, saved, given in checks:
+        if saved != given:
+            raise ValueError(f"{path!r} does not belong to this abstraction: its {what} is "
+                             f"{saved!r}, the abstraction's is {given!r}")

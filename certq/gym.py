@@ -1,0 +1,78 @@
+"""Run a certq controller on a gymnasium environment (gymnasium is an optional dependency).
+
+The wrapper maps the environment's observation to the model's state and the controller's
+input value to the environment's action. For MountainCar-v0 both are direct: the observation
+is (position, velocity), and the force u in {-1, 0, 1} is the action u + 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+
+def mountain_car_action(u: np.ndarray) -> int:
+    """MountainCar-v0's discrete action for a force in {-1, 0, 1}."""
+    return int(round(float(np.asarray(u).reshape(-1)[0]))) + 1
+
+
+@dataclass(frozen=True)
+class EpisodeStats:
+    """Outcome of seeded episodes: one entry per episode."""
+
+    lengths: np.ndarray  # steps taken (the limit where the goal was not reached)
+    returns: np.ndarray
+    success: np.ndarray  # terminated (reached the goal) before truncation
+
+    @property
+    def success_rate(self) -> float:
+        return float(np.mean(self.success))
+
+    @property
+    def mean_length(self) -> float:
+        """Mean episode length over all episodes (failures count at the step limit)."""
+        return float(np.mean(self.lengths))
+
+
+class GymPolicy:
+    """A certq controller as a gymnasium policy: ``policy(observation) -> action``."""
+
+    def __init__(self, controller: Callable[[np.ndarray], np.ndarray],
+                 action_of: Callable[[np.ndarray], object] = mountain_car_action,
+                 state_of: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
+        self.controller = controller
+        self.action_of = action_of
+        self.state_of = state_of or (lambda obs: np.asarray(obs, float))
+
+    def __call__(self, observation: np.ndarray) -> object:
+        u = self.controller(self.state_of(observation))
+        if np.any(np.isnan(u)):
+            raise ValueError(f"the controller has no input for the observation {observation!r} "
+                             f"(outside the certified state box)")
+        return self.action_of(u)
+
+
+def run_episodes(policy: GymPolicy, env_id: str = "MountainCar-v0", episodes: int = 1000,
+                 seed: int = 0, max_steps: int | None = None) -> EpisodeStats:
+    """Episodes with ``env.reset(seed=seed + i)``; the environment's own step limit applies."""
+    import gymnasium
+
+    env = gymnasium.make(env_id, max_episode_steps=max_steps) if max_steps else \
+        gymnasium.make(env_id)
+    lengths, returns, success = [], [], []
+    try:
+        for i in range(episodes):
+            obs, _ = env.reset(seed=seed + i)
+            total, steps, terminated, truncated = 0.0, 0, False, False
+            while not (terminated or truncated):
+                obs, reward, terminated, truncated, _ = env.step(policy(obs))
+                total += float(reward)
+                steps += 1
+            lengths.append(steps)
+            returns.append(total)
+            success.append(bool(terminated))
+    finally:
+        env.close()
+    return EpisodeStats(np.array(lengths), np.array(returns), np.array(success))

@@ -1,0 +1,214 @@
+"""Figures of a certificate: policy maps, the gap map, the reach map and closed-loop runs.
+
+Everything is drawn with matplotlib's Agg backend (no display needed) at ``DPI``. Maps show the
+first two state dimensions; for n > 2 they are the slice through the cells that hold the centre
+of the state box in the other dimensions, and the title says where. A 1-D state is drawn as a
+strip. Goal boxes are outlined in green, avoid boxes in red, and every input id keeps the same
+colour in every policy map.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.colors import BoundaryNorm, ListedColormap  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+
+from certq.abstraction import Abstraction  # noqa: E402
+from certq.model import Model  # noqa: E402
+from certq.simulate import BatchTrajectory, Trajectory  # noqa: E402
+
+DPI = 120
+_UNREACHED = "#d9d9d9"
+
+
+def state_labels(model: Model) -> list[str]:
+    """Axis names: the state symbols' own names, or x1, x2, ... for CasADi's automatic ones."""
+    names = [str(model.x[k]) for k in range(model.n)]
+    auto = all(re.fullmatch(r".+_\d+", s) for s in names) and len({s.rsplit("_", 1)[0]
+                                                                   for s in names}) == 1
+    return [f"x{k + 1}" for k in range(model.n)] if auto else names
+
+
+def _input_labels(abst: Abstraction) -> list[str]:
+    """Each input by its value (input values) or its cell's centre (input cells)."""
+    def fmt(v: np.ndarray) -> str:
+        return ", ".join(f"{c:.3g}" for c in v)
+
+    return [fmt(c) if abst.inputs.is_finite_set else f"cell at {fmt(c)}"
+            for c in abst.inputs.centres]
+
+
+def _slice(abst: Abstraction) -> tuple[np.ndarray, str]:
+    """Cell ids of the drawn plane, shaped (K_y, K_x) for imshow, and its description."""
+    shape = abst.grid.shape
+    if len(shape) == 1:
+        return np.arange(shape[0])[None, :], ""
+    index = [np.array([s // 2]) for s in shape]
+    index[0], index[1] = np.arange(shape[0]), np.arange(shape[1])
+    mesh = np.meshgrid(*index, indexing="ij")
+    ids = np.ravel_multi_index(tuple(m.reshape(-1) for m in mesh), shape)
+    ids = ids.reshape(shape[0], shape[1]).T
+    if len(shape) == 2:
+        return ids, ""
+    names = state_labels(abst.model)
+    where = ", ".join(f"{names[k]} = {abst.grid.centres[k][shape[k] // 2]:.3g}"
+                      for k in range(2, len(shape)))
+    return ids, f" (slice at {where})"
+
+
+def _frame(ax: plt.Axes, model: Model, curve: bool = False) -> None:
+    """Axis labels and limits of the state box, goal and avoid boxes outlined. A 1-D state is
+    drawn as a strip (no y axis), or under a curve (``curve``: boxes span the height)."""
+    names = state_labels(model)
+    lo, hi = model.state_bounds
+    ax.set_xlabel(names[0])
+    ax.set_xlim(lo[0], hi[0])
+    if model.n > 1:
+        ax.set_ylabel(names[1])
+        ax.set_ylim(lo[1], hi[1])
+    elif not curve:
+        ax.set_yticks([])
+        ax.set_ylim(0, 1)
+    beyond = model.goal is not None and bool(np.any(model.goal[0] < lo) or
+                                             np.any(model.goal[1] > hi))
+    goal = "goal (reaches beyond the box)" if beyond else "goal"
+    boxes = ([(model.goal, "#1a9641", goal)] if model.goal is not None else []) + \
+        [(b, "#d7191c", "avoid" if i == 0 else None) for i, b in enumerate(model.avoid)]
+    for box, colour, label in boxes:
+        b_lo = np.maximum(box[0], lo)
+        b_hi = np.minimum(box[1], hi)
+        y0, y1 = (0.0, 1.0) if model.n == 1 else (b_lo[1], b_hi[1])
+        ax.add_patch(Rectangle((b_lo[0], y0), b_hi[0] - b_lo[0], y1 - y0, fill=False,
+                               edgecolor=colour, linewidth=2, label=label,
+                               transform=ax.get_xaxis_transform() if curve else ax.transData))
+
+
+def _extent(abst: Abstraction) -> list[float]:
+    lo, hi = abst.grid.lo, abst.grid.hi
+    return [lo[0], hi[0], 0.0, 1.0] if abst.grid.dim == 1 else [lo[0], hi[0], lo[1], hi[1]]
+
+
+def _save(fig: plt.Figure, path: str | os.PathLike) -> Path:
+    path = Path(path)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def input_colours(n_inputs: int) -> ListedColormap:
+    """One fixed colour per input id (tab10, then tab20, then a sampled viridis)."""
+    if n_inputs <= 10:
+        colours = plt.get_cmap("tab10").colors[:n_inputs]
+    elif n_inputs <= 20:
+        colours = plt.get_cmap("tab20").colors[:n_inputs]
+    else:
+        colours = plt.get_cmap("viridis")(np.linspace(0, 1, n_inputs))
+    return ListedColormap(colours)
+
+
+def plot_policy(abst: Abstraction, policy: np.ndarray, path: str | os.PathLike,
+                title: str) -> Path:
+    """The input chosen in every cell; cells inside the goal or an avoid box are blank."""
+    ids, where = _slice(abst)
+    shown = np.where(abst.terminal[ids], np.nan, np.asarray(policy, float)[ids])
+    cmap = input_colours(abst.n_inputs)
+    norm = BoundaryNorm(np.arange(abst.n_inputs + 1) - 0.5, abst.n_inputs)
+    fig, ax = plt.subplots(figsize=(7, 5))
+    im = ax.imshow(shown, origin="lower", extent=_extent(abst), aspect="auto", cmap=cmap,
+                   norm=norm, interpolation="nearest")
+    bar = fig.colorbar(im, ax=ax, ticks=np.arange(abst.n_inputs))
+    labels = _input_labels(abst)
+    bar.ax.set_yticklabels(labels if abst.n_inputs <= 24 else [""] * abst.n_inputs)
+    bar.set_label("input applied")
+    _frame(ax, abst.model)
+    ax.set_title(title + where)
+    if abst.model.goal is not None or abst.model.avoid:
+        ax.legend(loc="upper left", fontsize=8)
+    return _save(fig, path)
+
+
+def plot_cell_map(abst: Abstraction, values: np.ndarray, path: str | os.PathLike, title: str,
+                  label: str, cmap: str = "viridis", unreached: str | None = None) -> Path:
+    """A value per cell (a curve for a 1-D state); inf cells in light grey, described by
+    ``unreached`` in the legend."""
+    ids, where = _slice(abst)
+    shown = np.asarray(values, float)[ids]
+    fig, ax = plt.subplots(figsize=(7, 5))
+    if abst.grid.dim == 1:
+        x, y = abst.grid.centres[0], shown[0]
+        bad = ~np.isfinite(y)
+        ax.step(x, np.where(bad, np.nan, y), where="mid", color="k", lw=1.2)
+        ax.fill_between(x, 0, 1, where=bad, step="mid", color=_UNREACHED,
+                        transform=ax.get_xaxis_transform(), label=unreached)
+        _frame(ax, abst.model, curve=True)
+        ax.set_ylabel(label)
+    else:
+        colours = plt.get_cmap(cmap).with_extremes(bad=_UNREACHED)
+        im = ax.imshow(np.ma.masked_invalid(shown), origin="lower", extent=_extent(abst),
+                       aspect="auto", cmap=colours, interpolation="nearest")
+        fig.colorbar(im, ax=ax).set_label(label)
+        _frame(ax, abst.model)
+        if unreached is not None and not np.all(np.isfinite(shown)):
+            ax.add_patch(Rectangle((0, 0), 0, 0, facecolor=_UNREACHED, edgecolor="#737373",
+                                   label=unreached))
+    if unreached is None or np.all(np.isfinite(shown)):
+        handles = [h for h, t in zip(*ax.get_legend_handles_labels()) if t != unreached]
+    else:
+        handles = ax.get_legend_handles_labels()[0]
+    if handles:
+        ax.legend(handles=handles, loc="upper left", fontsize=8)
+    ax.set_title(title + where)
+    return _save(fig, path)
+
+
+def plot_trajectories(model: Model, trajectories: Sequence[Trajectory] | BatchTrajectory,
+                      path: str | os.PathLike, title: str | None = None,
+                      reach: tuple[Abstraction, np.ndarray] | None = None) -> Path:
+    """Closed-loop runs of the true model in the plane of the first two states (a 1-D state:
+    against time). ``reach`` = (abstraction, certified steps) shades the certified cells."""
+    runs = list(trajectories)
+    fig, ax = plt.subplots(figsize=(7, 5))
+    if model.n == 1:
+        for i, tr in enumerate(runs):
+            ax.plot(np.arange(len(tr.states)), tr.states[:, 0], lw=1.2, color=f"C{i % 10}")
+        ax.set_xlabel("step")
+        ax.set_ylabel(state_labels(model)[0])
+        lo, hi = model.state_bounds
+        ax.set_ylim(lo[0], hi[0])
+    else:
+        if reach is not None:
+            abst, steps = reach
+            finite = np.isfinite(np.asarray(steps)).reshape(abst.grid.shape)
+            # The plane of the runs: certified for some value of the other states.
+            plane = finite.reshape(finite.shape[:2] + (-1,)).any(axis=2).T
+            ax.imshow(np.where(plane, 1.0, np.nan), origin="lower", extent=_extent(abst),
+                      aspect="auto", cmap=ListedColormap(["#c6dbef"]),
+                      interpolation="nearest")
+            others = ", ".join(state_labels(model)[2:])
+            ax.add_patch(Rectangle((0, 0), 0, 0, facecolor="#c6dbef", edgecolor="#737373",
+                                   label="certified to reach the goal"
+                                   + (f" (for some {others})" if others else "")))
+        _frame(ax, model)
+        for i, tr in enumerate(runs):
+            c = f"C{i % 10}"
+            ax.plot(tr.states[:, 0], tr.states[:, 1], lw=1.2, color=c)
+            ax.plot(*tr.states[0, :2], "o", color=c, ms=5)
+            ax.plot(*tr.states[-1, :2], "x" if not tr.reached_goal else "*", color=c, ms=8)
+        ax.plot([], [], "ko", ms=5, label="start")
+        if any(tr.reached_goal for tr in runs):
+            ax.plot([], [], "k*", ms=8, label="reached the goal")
+        if not all(tr.reached_goal for tr in runs):
+            ax.plot([], [], "kx", ms=8, label="end of the run")
+        ax.legend(loc="best", fontsize=8, framealpha=0.8)
+    ax.set_title(title or f"{model.name}: closed-loop runs on the true model")
+    return _save(fig, path)

@@ -1,0 +1,113 @@
+"""Reach certificates: for every cell, the most steps the refined controller needs to the goal.
+
+Fix the policy pi (one input cell per state cell, e.g. argmax_a q_low, the ``"low"``
+controller). The abstraction's closed loop under pi is a graph: cell s has the successors
+Delta(s, pi(s)). T(s) is its longest path to the goal:
+
+* T(s) = 0 for cells inside the goal (and in no avoid box);
+* T(s) = inf for cells that meet an avoid box, and whenever Delta(s, pi(s)) holds OUTSIDE, an
+  avoid cell, a cell of infinite T, or lies on a cycle;
+* otherwise T(s) = 1 + max over the successors (the GOAL pseudo-successor counts 0).
+
+Soundness: let x be a state whose cell is s, the partition cell that ``cell_of`` returns and
+the controller looks up (a point on an edge shared by two cells belongs to one of them only).
+If x is not in the goal, the controller applies the input of pi(s), so the true successor lies
+in a cell of Delta(s, pi(s)), or in the goal beyond the box (GOAL); by induction on T, x
+reaches the goal within T(s) steps, never leaving the box or entering an avoid box on the way.
+Cells partly in the goal get the T of their other points (the goal points need 0). The bound
+is a property of the graph and the policy only: it holds whatever the reward, the solver or the
+tables were; the reward decides only whether the policy tries to reach the goal.
+
+T is computed by backward layering, vectorised per layer: a cell is resolved at layer t when
+the last successor of its chosen pair was resolved at layer t - 1; cells never resolved keep
+inf. The layers are the longest paths, so no cell is visited more than once.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from certq.abstraction import Abstraction
+
+
+def _segments(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Concatenated index ranges [starts[i], starts[i] + counts[i])."""
+    seg = np.cumsum(counts) - counts
+    return np.repeat(starts - seg, counts) + np.arange(int(counts.sum()))
+
+
+def reach_steps(abst: Abstraction, policy: np.ndarray) -> np.ndarray:
+    """T(s) for every cell, (n_cells,) float, inf where the goal is not certified."""
+    if not isinstance(abst, Abstraction):
+        raise TypeError(f"abst must be a certq.Abstraction, got {type(abst).__name__}")
+    policy = np.asarray(policy)
+    if policy.shape != (abst.n_cells,) or policy.dtype.kind not in "iu" \
+            or np.any((policy < 0) | (policy >= abst.n_inputs)):
+        raise ValueError(f"policy must be {abst.n_cells} input ids in [0, {abst.n_inputs})")
+    if not abst.sound:
+        raise ValueError(f"the abstraction (method {abst.method!r}) does not over-approximate "
+                         f"the transitions: it certifies no reach time")
+    n = abst.n_cells
+    pairs = np.arange(n, dtype=np.int64) * abst.n_inputs + policy
+    start = abst.indptr[pairs].astype(np.int64)
+    count = abst.indptr[pairs + 1].astype(np.int64) - start
+    succ = abst.indices[_segments(start, count)].astype(np.int64)
+    owner = np.repeat(np.arange(n, dtype=np.int64), count)
+    real = succ < n
+    blocked_entry = (succ == n) | (real & abst.avoid_meets[np.minimum(succ, n - 1)])
+    done_at_zero = abst.goal_inside & ~abst.avoid_meets
+    blocked = np.zeros(n, bool)
+    blocked[owner[blocked_entry]] = True
+    blocked |= abst.avoid_meets | (count == 0)
+    steps = np.full(n, np.inf)
+    steps[done_at_zero] = 0.0
+    solvable = ~done_at_zero & ~blocked
+    # Reverse CSR of the real-cell entries of solvable cells: the owners waiting on each cell.
+    keep = real & solvable[owner]
+    waiting_on, waiter = succ[keep], owner[keep]
+    order = np.argsort(waiting_on, kind="stable")
+    waiter = waiter[order]
+    ptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(waiting_on, minlength=n), out=ptr[1:])
+    pending = np.bincount(waiter, minlength=n)
+    frontier = np.flatnonzero(done_at_zero)
+    t = 0
+    while True:
+        if frontier.size:
+            hit = waiter[_segments(ptr[frontier], ptr[frontier + 1] - ptr[frontier])]
+            pending -= np.bincount(hit, minlength=n)
+        t += 1
+        ready = np.flatnonzero(solvable & (pending == 0) & np.isinf(steps))
+        if ready.size == 0:
+            return steps
+        steps[ready] = float(t)
+        frontier = ready
+
+
+def region_cells(abst: Abstraction, lo: object, hi: object) -> np.ndarray:
+    """Ids of the cells that meet the closed box [lo, hi] (it may be flat, e.g. v = 0)."""
+    grid = abst.grid
+    lo = np.asarray(lo, float).reshape(-1)
+    hi = np.asarray(hi, float).reshape(-1)
+    if lo.shape != (grid.dim,) or hi.shape != (grid.dim,) or np.any(lo > hi) \
+            or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError(f"a region is a box (lo, hi) of {grid.dim} finite numbers each, "
+                         f"with lo <= hi; got {lo.tolist()}, {hi.tolist()}")
+    if np.any(hi < grid.lo) or np.any(lo > grid.hi):
+        raise ValueError(f"the region [{lo.tolist()}, {hi.tolist()}] does not meet the state box")
+    ranges = []
+    for k in range(grid.dim):
+        first, last = grid.index_range(np.maximum(lo[k], grid.lo[k]),
+                                       np.minimum(hi[k], grid.hi[k]), k)
+        e = grid.edges[k]
+        # A box starting exactly on an edge also meets the closed cell below it.
+        if first > 0 and e[first] == max(lo[k], grid.lo[k]):
+            first -= 1
+        ranges.append(np.arange(first, last + 1))
+    mesh = np.meshgrid(*ranges, indexing="ij")
+    return np.ravel_multi_index(tuple(m.reshape(-1) for m in mesh), grid.shape)
+
+
+def region_steps(abst: Abstraction, steps: np.ndarray, lo: object, hi: object) -> float:
+    """The most certified steps over the cells meeting [lo, hi]: a bound for all its states."""
+    return float(np.max(np.asarray(steps)[region_cells(abst, lo, hi)]))

@@ -1,0 +1,241 @@
+"""certq.solve: value iteration, fixed-k iterates, the two games, and argument checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import certq
+from certq.bellman import Backup
+from certq.catalog import load_model
+from certq.solve import SOLVERS, game_cost, solve, steps_value
+
+THREE = [[-1.0], [0.0], [1.0]]
+
+
+@pytest.fixture(scope="module")
+def gym_abst():
+    return certq.abstract(load_model("mountain_car_gym"), cells=[40, 40], input_values=THREE)
+
+
+@pytest.fixture(scope="module")
+def paper_abst():
+    return certq.abstract(load_model("mountain_car"), cells=[40, 40], input_values=THREE)
+
+
+@pytest.fixture(scope="module")
+def vdp_abst():
+    return certq.abstract(load_model("van_der_pol"), cells=[20, 20], input_values=THREE)
+
+
+def _avoid_model() -> certq.Model:
+    """The paper's mountain car (OUTSIDE on the left) with an avoid box that cuts cells."""
+    base = load_model("mountain_car")
+    return certq.Model(base.x, base.u, base.next_state, base.state_bounds, base.input_bounds,
+                       reward=-1.0, goal=base.goal,
+                       avoid=[([-0.93, -0.011], [-0.71, 0.023]), ([0.1, 0.05], [0.3, 0.07])],
+                       name="mountain_car_avoid")
+
+
+@pytest.fixture(scope="module")
+def avoid_abst():
+    return certq.abstract(_avoid_model(), cells=[37, 41], input_values=THREE)
+
+
+@pytest.fixture(scope="module")
+def goal_avoid_abst():
+    """The gym car with avoid boxes inside and across the goal: cells in the goal that meet
+    or lie in an avoid box, cells partly in both."""
+    base = load_model("mountain_car_gym")
+    model = certq.Model(base.x, base.u, base.next_state, base.state_bounds, base.input_bounds,
+                        reward=-1.0, goal=base.goal,
+                        avoid=[([0.52, 0.003], [0.57, 0.02]), ([0.45, -0.01], [0.51, 0.004])],
+                        name="mountain_car_gym_avoid")
+    abst = certq.abstract(model, cells=[60, 50], input_values=THREE)
+    assert np.any(abst.goal_inside & abst.avoid_meets & ~abst.avoid_inside)
+    assert np.any(abst.goal_inside & abst.avoid_inside)
+    assert np.any(abst.goal_meets & ~abst.goal_inside & abst.avoid_meets)
+    return abst
+
+
+def test_iterations_are_manual_sweeps(vdp_abst):
+    backup = Backup(vdp_abst, 0.9)
+    q_low, q_high = backup.initial(-0.5)
+    for k in range(5):
+        sol = solve(vdp_abst, 0.9, iterations=k, init=-0.5)
+        assert sol.solver == "vi" and sol.iterations == k and sol.init == -0.5
+        np.testing.assert_array_equal(sol.q_low, q_low)
+        np.testing.assert_array_equal(sol.q_high, q_high)
+        n_low, n_high = backup.sweep(q_low, q_high)
+        assert (sol.residual_low, sol.residual_high) == backup.residuals(q_low, q_high)
+        assert sol.history["change_low"].shape == (k,)
+        q_low, q_high = n_low, n_high
+
+
+def test_vi_converges_and_equals_its_fixed_k_iterate(vdp_abst):
+    sol = solve(vdp_abst, 0.9, tol=1e-10)
+    assert sol.solver == "vi" and sol.iterations > 10
+    assert max(sol.residual_low, sol.residual_high) <= 1e-10
+    assert (sol.residual_low, sol.residual_high) == sol.backup.residuals(sol.q_low, sol.q_high)
+    change = np.maximum(sol.history["change_low"], sol.history["change_high"])
+    assert change.shape == (sol.iterations,) and change[-1] > 1e-10
+    again = solve(vdp_abst, 0.9, iterations=sol.iterations)
+    np.testing.assert_array_equal(again.q_low, sol.q_low)
+    np.testing.assert_array_equal(again.q_high, sol.q_high)
+    assert np.all(sol.q_low <= sol.q_high)
+    # The shifted tables bound the exact fixed point: compare with a much tighter solve.
+    tight = solve(vdp_abst, 0.9, tol=1e-13)
+    assert np.all(sol.sound_low <= tight.q_low) and np.all(sol.sound_high >= tight.q_high)
+
+
+def test_max_iterations_warns_and_stays_sound(vdp_abst):
+    with pytest.warns(RuntimeWarning, match="max_iterations=7"):
+        sol = solve(vdp_abst, 0.9, max_iterations=7)
+    assert sol.iterations == 7 and max(sol.residual_low, sol.residual_high) > 1e-9
+    exact = solve(vdp_abst, 0.9, tol=1e-13)
+    assert np.all(sol.sound_low <= exact.q_low) and np.all(sol.sound_high >= exact.q_high)
+
+
+@pytest.mark.parametrize("name", ["gym_abst", "paper_abst", "avoid_abst", "goal_avoid_abst"])
+@pytest.mark.parametrize("gamma", [0.5, 0.95, 0.99])
+def test_game_equals_vi(name, gamma, request):
+    abst = request.getfixturevalue(name)
+    game = solve(abst, gamma)
+    # Within 1e-9 of the fixed point; starting from the worst value, pairs that never reach
+    # the goal are at their fixed point from the start and the rest settle in finitely many
+    # sweeps.
+    vi = solve(abst, gamma, method="vi", tol=1e-9 * (1 - gamma), init=-1 / (1 - gamma))
+    assert game.solver == "game" and vi.solver == "vi"
+    np.testing.assert_allclose(game.q_low, vi.q_low, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(game.q_high, vi.q_high, rtol=0, atol=1e-8)
+    # One outward-rounded sweep moves the game's tables by a few ulps only.
+    ulps = 8 * np.spacing(1.0 / (1 - gamma))
+    assert 0 < game.residual_low <= ulps and 0 < game.residual_high <= ulps
+    assert game.iterations == max(game.history["steps_low"].max(),
+                                  game.history["steps_high"].max())
+
+
+def test_game_steps_give_the_values(avoid_abst):
+    sol = solve(avoid_abst, 0.97)
+    backup = sol.backup
+    for side, v in (("steps_low", sol.v_low), ("steps_high", sol.v_high)):
+        steps = sol.history[side]
+        assert steps.shape == (avoid_abst.n_cells,)
+        finite = steps >= 0
+        assert finite.any() and (~finite).any()
+        np.testing.assert_array_equal(v[finite], steps_value(steps[finite], -1.0, 0.97))
+        assert np.all(v[~finite] == backup.terminal.v_out)
+    # Cells meeting an avoid box are never certified; cells meeting the goal are worth 0 above.
+    assert np.all(sol.history["steps_low"][avoid_abst.avoid_meets] == -1)
+    assert np.all(sol.q_high[avoid_abst.goal_meets & ~avoid_abst.avoid_inside] == 0)
+    assert avoid_abst.avoid_meets.sum() > avoid_abst.avoid_inside.sum() > 0
+
+
+@pytest.mark.parametrize("name", ["paper_abst", "goal_avoid_abst"])
+def test_worst_case_steps_are_the_low_controllers_reach_times(name, request):
+    """Cross-check with certq.reach, an independent longest-path computation for a fixed
+    policy: the "low" controller attains the worst-case game's time in every cell."""
+    from certq.reach import reach_steps
+
+    abst = request.getfixturevalue(name)
+    sol = solve(abst, 0.99)
+    steps = sol.history["steps_low"]
+    reach = reach_steps(abst, sol.controller("low").policy)
+    np.testing.assert_array_equal(reach, np.where(steps >= 0, steps, np.inf))
+
+
+def test_game_without_a_goal():
+    base = load_model("mountain_car")
+    model = certq.Model(base.x, base.u, base.next_state, base.state_bounds, base.input_bounds,
+                        name="mc_no_goal")
+    abst = certq.abstract(model, cells=[15, 15], input_values=THREE)
+    sol = solve(abst, 0.8)
+    assert sol.solver == "game" and sol.iterations == 0
+    worst = sol.backup.terminal.v_out
+    assert worst == -1 / (1 - 0.8) and np.all(sol.q_low == worst) and np.all(sol.q_high == worst)
+    assert np.all(sol.history["steps_low"] == -1)
+    vi = solve(abst, 0.8, method="vi", tol=1e-12)
+    np.testing.assert_allclose(vi.q_low, sol.q_low, rtol=0, atol=1e-10)
+
+
+def test_steps_value():
+    gamma = 0.99
+    t = np.array([0, 1, 2, 50, np.inf])
+    exact = -(1 - gamma ** t) / (1 - gamma)
+    np.testing.assert_allclose(steps_value(t, -1.0, gamma), exact, rtol=1e-14)
+    assert steps_value(np.inf, -1.0, gamma) == -1.0 / (1 - gamma)
+    assert steps_value(1, -2.5, gamma) == -2.5
+
+
+def test_auto_picks_the_game_only_where_it_applies(gym_abst, vdp_abst):
+    assert solve(gym_abst, 0.9).solver == "game"
+    assert solve(gym_abst, 0.9, iterations=3).solver == "vi"
+    assert solve(vdp_abst, 0.9).solver == "vi"
+    assert game_cost(Backup(gym_abst, 0.9)) == (-1.0, "")
+    cost, why = game_cost(Backup(vdp_abst, 0.9))
+    assert cost is None and "constant" in why
+    with pytest.raises(ValueError, match="does not apply: the reward"):
+        solve(vdp_abst, 0.9, method="game")
+
+
+def test_game_refused_for_other_terminal_values():
+    base = load_model("mountain_car")
+    model = certq.Model(base.x, base.u, base.next_state, base.state_bounds, base.input_bounds,
+                        goal=base.goal, outside_value=-5.0, name="mc_out5")
+    abst = certq.abstract(model, cells=[20, 20], input_values=THREE)
+    with pytest.raises(ValueError, match="outside value -5.0"):
+        solve(abst, 0.9, method="game")
+    assert solve(abst, 0.9).solver == "vi"
+    avoid = _avoid_model()
+    model = certq.Model(avoid.x, avoid.u, avoid.next_state, avoid.state_bounds,
+                        avoid.input_bounds, goal=avoid.goal, avoid=avoid.avoid, avoid_value=-3.0,
+                        name="mc_avoid3")
+    abst = certq.abstract(model, cells=[20, 20], input_values=THREE)
+    with pytest.raises(ValueError, match="avoid value -3.0"):
+        solve(abst, 0.9, method="game")
+
+
+def test_unsound_baseline_is_solved_and_recorded():
+    abst = certq.abstract(load_model("mountain_car_gym"), cells=[30, 30], input_values=THREE,
+                          method="centre")
+    sol = solve(abst, 0.9)
+    assert not sol.sound and sol.abstraction.method == "centre" and sol.solver == "game"
+    vi = solve(abst, 0.9, method="vi", tol=1e-12)
+    np.testing.assert_allclose(sol.q_low, vi.q_low, rtol=0, atol=1e-8)
+
+
+def test_progress(vdp_abst):
+    calls = []
+    solve(vdp_abst, 0.9, iterations=3, progress=lambda d, t: calls.append((d, t)))
+    assert calls == [(1, 3), (2, 3), (3, 3), (3, 3)]
+    calls.clear()
+    sol = solve(vdp_abst, 0.5, progress=lambda d, t: calls.append((d, t)))
+    assert calls[0] == (1, 100_000) and calls[-1] == (sol.iterations, sol.iterations)
+    calls.clear()
+    abst = certq.abstract(load_model("mountain_car_gym"), cells=[10, 10], input_values=THREE)
+    solve(abst, 0.9, progress=lambda d, t: calls.append((d, t)))
+    assert calls == [(1, 1)]
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"gamma": 0.0}, "gamma"), ({"gamma": 1.0}, "gamma"), ({"gamma": -0.5}, "gamma"),
+    ({"gamma": 1.5}, "gamma"), ({"gamma": "0.9"}, "gamma"), ({"gamma": True}, "gamma"),
+    ({"tol": 0.0}, "tol"), ({"tol": -1e-9}, "tol"), ({"tol": float("nan")}, "tol"),
+    ({"tol": float("inf")}, "tol"), ({"tol": "1e-9"}, "tol"),
+    ({"iterations": -1}, "iterations"), ({"iterations": 2.0}, "iterations"),
+    ({"iterations": True}, "iterations"), ({"max_iterations": 0}, "max_iterations"),
+    ({"init": float("nan")}, "init"), ({"init": float("-inf")}, "init"), ({"init": "0"}, "init"),
+    ({"method": "dijkstra"}, "auto, vi, game"),
+    ({"method": "game", "iterations": 2}, "iterations= needs"),
+])
+def test_bad_arguments(gym_abst, kwargs, match):
+    args = {"gamma": 0.9, **kwargs}
+    gamma = args.pop("gamma")
+    with pytest.raises(ValueError, match=match):
+        solve(gym_abst, gamma, **args)
+
+
+def test_not_an_abstraction():
+    with pytest.raises(TypeError, match="Abstraction"):
+        solve("mountain_car", 0.9)
+    assert SOLVERS == ("auto", "vi", "game")
