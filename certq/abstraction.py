@@ -443,8 +443,7 @@ def abstract(model: Model, cells: object = None, *, eta: object = None, inputs: 
     goal_inside, goal_meets, avoid_inside, avoid_meets = _terminal_cells(model, grid)
     terminal = goal_inside | avoid_inside
     if method == "centre":
-        return _centre_abstraction(model, grid, inp, t0, goal_inside, goal_meets, avoid_inside,
-                                   avoid_meets)
+        return _centre_abstraction(model, grid, inp, t0)
     row_pairs = grid.size // grid.shape[0] * inp.size
     rows_per_slab = max(1, _SLAB_PAIRS // row_pairs)
     info: dict = {}
@@ -515,12 +514,15 @@ def _reward_bounds(model: Model, rows: _Rows, inputs: InputSet):
     return lo, hi
 
 
-def _centre_abstraction(model: Model, grid: Grid, inp: InputSet, t0: float,
-                        goal_inside: np.ndarray, goal_meets: np.ndarray,
-                        avoid_inside: np.ndarray, avoid_meets: np.ndarray) -> Abstraction:
-    """Algorithm 2's model: the successor of the centres only (a baseline, not sound)."""
+def _centre_abstraction(model: Model, grid: Grid, inp: InputSet, t0: float) -> Abstraction:
+    """Algorithm 2's model: everything decided at the centres (a baseline, not sound).
+
+    A cell is a goal or avoid cell when its centre is, so both tables coincide.
+    """
     idx = np.unravel_index(np.arange(grid.size), grid.shape)
     centres = np.stack([c[i] for c, i in zip(grid.centres, idx)], axis=-1)
+    goal_inside = goal_meets = model.in_goal(centres)
+    avoid_inside = avoid_meets = model.in_avoid(centres)
     X = np.repeat(centres, inp.size, axis=0)
     U = np.tile(inp.centres, (grid.size, 1))
     Y = model.step(X, U)

@@ -37,15 +37,14 @@ class Terminal:
 
 
 def terminal_values(abst: Abstraction, gamma: float) -> Terminal:
-    """Terminal values of Model(outside_value, avoid_value); ``None`` means min g_low/(1-gamma).
+    """Terminal values of Model(outside_value, avoid_value); ``None`` means min g / (1 - gamma).
 
-    The default is a definition of the true problem, not an estimate, so it needs no rounding:
-    the true system and both tables use the same float.
+    min g is ``Model.reward_floor``, a bound over the whole domain, so the default belongs to
+    the model, not to a grid. It is a definition of the true problem, not an estimate, so it
+    needs no rounding: the true system and both tables use the same float.
     """
     gamma = check_gamma(gamma)
-    live = ~abst.terminal
-    lowest = float(np.min(abst.g_low[live])) if live.any() else 0.0
-    default = lowest / (1.0 - gamma)
+    default = abst.model.reward_floor / (1.0 - gamma)
     model = abst.model
     v_out = default if model.outside_value is None else model.outside_value
     v_avoid = default if model.avoid_value is None else model.avoid_value
@@ -79,21 +78,23 @@ class Backup:
         """The 0-th iterates: ``init`` as the Bellman part, terminal values mixed in."""
         abst = self.abstraction
         bellman = np.where(np.repeat(self.terminal.fully, abst.n_inputs), np.nan, float(init))
-        return self._combine(bellman, bellman, np.arange(abst.n_pairs))
+        return self._combine(bellman, bellman, None)
 
-    def _combine(self, low: np.ndarray, high: np.ndarray, pairs: np.ndarray):
-        """Mix Bellman parts (NaN where dropped) with the terminal values of their cells."""
-        shape = (self.abstraction.n_cells, self.abstraction.n_inputs)
-        ql = np.fmin(self._lo_term[pairs], low)
-        qh = np.fmax(self._hi_term[pairs], high)
-        if pairs.size == self.abstraction.n_pairs:
-            return ql.reshape(shape), qh.reshape(shape)
-        return ql, qh
+    def _combine(self, low: np.ndarray, high: np.ndarray, pairs: np.ndarray | None):
+        """Mix Bellman parts (NaN where dropped) with the terminal values of their cells.
+
+        ``pairs`` None means all pairs, returned as (n_cells, n_inputs) tables.
+        """
+        if pairs is None:
+            shape = (self.abstraction.n_cells, self.abstraction.n_inputs)
+            return (np.fmin(self._lo_term, low).reshape(shape),
+                    np.fmax(self._hi_term, high).reshape(shape))
+        return np.fmin(self._lo_term[pairs], low), np.fmax(self._hi_term[pairs], high)
 
     def values(self, q_low: np.ndarray, q_high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Successor values v(s') = max_a q(s', a), with OUTSIDE and GOAL appended."""
-        return (np.concatenate([q_low.max(axis=1), self._pseudo]),
-                np.concatenate([q_high.max(axis=1), self._pseudo]))
+        return (np.concatenate([_row_max(q_low), self._pseudo]),
+                np.concatenate([_row_max(q_high), self._pseudo]))
 
     def sweep(self, q_low: np.ndarray, q_high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One synchronous backup of every pair of both tables."""
@@ -106,13 +107,16 @@ class Backup:
             best = np.maximum.reduceat(v_high[abst.indices], self._starts)
             low[self._live] = self._bellman_low(worst, self._live)
             high[self._live] = self._bellman_high(best, self._live)
-        return self._combine(low, high, np.arange(abst.n_pairs))
+        return self._combine(low, high, None)
 
     def _bellman_low(self, worst: np.ndarray, pairs: np.ndarray) -> np.ndarray:
         with np.errstate(invalid="ignore"):
             return down(self._g_low[pairs] + down(self.gamma * worst))
 
     def _bellman_high(self, best: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+        # g_high = +inf (reward undefined) with best = -inf (every successor worth -inf) gives
+        # NaN, which _combine drops in favour of hi_term: the pair is then worth -inf or its
+        # terminal value, as it must be when no successor can be reached.
         with np.errstate(invalid="ignore"):
             return up(self._g_high[pairs] + up(self.gamma * best))
 
@@ -148,6 +152,14 @@ class Backup:
         """max |q - T q| of each table: the distance to its fixed point is at most this/(1-gamma)."""
         nl, nh = self.sweep(q_low, q_high)
         return _max_gap(nl, q_low), _max_gap(nh, q_high)
+
+
+def _row_max(q: np.ndarray) -> np.ndarray:
+    """max over inputs, column by column: much faster than q.max(axis=1) for few inputs."""
+    out = q[:, 0].copy()
+    for j in range(1, q.shape[1]):
+        np.maximum(out, q[:, j], out=out)
+    return out
 
 
 def _max_gap(a: np.ndarray, b: np.ndarray) -> float:

@@ -209,7 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--eta", type=float, nargs="+", help="largest cell widths")
     c.add_argument("--inputs", type=int, nargs="+", help="input cells per input dimension")
     c.add_argument("--mu", type=float, nargs="+", help="largest input cell widths")
-    c.add_argument("--input-values", help="finite input set, e.g. '-1;0;1'")
+    c.add_argument("--input-values", metavar="VALUES",
+                   help="finite input set, points split by ';', coordinates by ',': "
+                        "--input-values=-1;0;1 (write '=' when it starts with '-')")
     c.add_argument("--gamma", type=float, help="discount in (0, 1), default 0.99")
     c.add_argument("--method", help="over-approximation (default jacobian)")
     c.add_argument("--solver", choices=["vi", "q-learning"], help="default vi")
@@ -253,6 +255,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return args.func(args)
     except UserError as err:
         print(f"certq: error: {err}", file=sys.stderr)
+        return 2
+    except SyntaxError as err:  # in a user's model file
+        print(f"certq: error: {err.filename}:{err.lineno}: {err.msg}", file=sys.stderr)
         return 2
     except (ValueError, TypeError, LookupError, FileNotFoundError, MemoryError,
             PermissionError, IsADirectoryError) as err:

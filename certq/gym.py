@@ -1,8 +1,10 @@
 """Run a certq controller on a gymnasium environment (gymnasium is an optional dependency).
 
-The wrapper maps the environment's observation to the model's state and the controller's
-input value to the environment's action. For MountainCar-v0 both are direct: the observation
-is (position, velocity), and the force u in {-1, 0, 1} is the action u + 1.
+The wrapper maps the environment to the model's state and the controller's input value to the
+environment's action. For MountainCar-v0 the state is (position, velocity) and the force
+u in {-1, 0, 1} is the action u + 1. gymnasium rounds observations to float32 (-1.2 becomes
+-1.2000000477, outside the box), while a certificate speaks of the true state, so the state is
+read from the environment itself (``env.unwrapped.state``, float64) where it has one.
 """
 
 from __future__ import annotations
@@ -36,20 +38,27 @@ class EpisodeStats:
         return float(np.mean(self.lengths))
 
 
+def true_state(observation: np.ndarray, env: object | None) -> np.ndarray:
+    """The environment's own float64 state if it keeps one, else the observation."""
+    state = getattr(getattr(env, "unwrapped", None), "state", None)
+    return np.asarray(observation if state is None else state, float)
+
+
 class GymPolicy:
-    """A certq controller as a gymnasium policy: ``policy(observation) -> action``."""
+    """A certq controller as a gymnasium policy: ``policy(observation, env) -> action``."""
 
     def __init__(self, controller: Callable[[np.ndarray], np.ndarray],
                  action_of: Callable[[np.ndarray], object] = mountain_car_action,
-                 state_of: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
+                 state_of: Callable[[np.ndarray, object], np.ndarray] = true_state) -> None:
         self.controller = controller
         self.action_of = action_of
-        self.state_of = state_of or (lambda obs: np.asarray(obs, float))
+        self.state_of = state_of
 
-    def __call__(self, observation: np.ndarray) -> object:
-        u = self.controller(self.state_of(observation))
+    def __call__(self, observation: np.ndarray, env: object | None = None) -> object:
+        state = self.state_of(observation, env)
+        u = self.controller(state)
         if np.any(np.isnan(u)):
-            raise ValueError(f"the controller has no input for the observation {observation!r} "
+            raise ValueError(f"the controller has no input for the state {state.tolist()} "
                              f"(outside the certified state box)")
         return self.action_of(u)
 
@@ -67,7 +76,7 @@ def run_episodes(policy: GymPolicy, env_id: str = "MountainCar-v0", episodes: in
             obs, _ = env.reset(seed=seed + i)
             total, steps, terminated, truncated = 0.0, 0, False, False
             while not (terminated or truncated):
-                obs, reward, terminated, truncated, _ = env.step(policy(obs))
+                obs, reward, terminated, truncated, _ = env.step(policy(obs, env))
                 total += float(reward)
                 steps += 1
             lengths.append(steps)

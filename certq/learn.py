@@ -260,10 +260,10 @@ def _learn(abst: Abstraction, settings: _Settings, reference: Solution | None,
     live = np.flatnonzero(counts > 0)
     # Pseudo-successors are stored after the cells of a pair: its first n_real entries are cells.
     pseudo = np.concatenate([[0], np.cumsum(indices >= n_cells)])
-    n_real = (counts - (pseudo[indptr[1:]] - pseudo[indptr[:-1]])).astype(indptr.dtype)
+    n_real = counts - (pseudo[indptr[1:]] - pseudo[indptr[:-1]])
     last_entry = max(indices.size - 1, 0)
     terminal = abst.terminal
-    mark = np.empty(abst.n_pairs, np.int32 if batch < 2**31 else np.int64)
+    mark = np.empty(abst.n_pairs, np.int64)
     rng = np.random.default_rng(settings.seed)
 
     history: dict[str, list] = {"episodes": [], "updates": []}
@@ -298,7 +298,7 @@ def _learn(abst: Abstraction, settings: _Settings, reference: Solution | None,
         draw = rng.random((3, n))
         random_input = np.minimum((draw[1] * n_in).astype(np.int64), n_in - 1)
         pairs = cells * n_in + np.where(draw[0] < exploration, random_input, greedy[cells])
-        order = np.arange(n, dtype=mark.dtype)
+        order = np.arange(n)
         mark[pairs] = order
         first = mark[pairs] == order  # one occurrence of each pair
         unique, touched = pairs[first], cells[first]

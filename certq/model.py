@@ -282,6 +282,18 @@ class Model:
         return IntervalFunction(self._z_reward, "reward")
 
     @cached_property
+    def reward_floor(self) -> float:
+        """A lower bound of g over the whole state box x input box (one interval evaluation).
+
+        It fixes the default value of leaving and of avoid boxes, min g / (1 - gamma), as a
+        property of the model alone, the same for every grid and method.
+        """
+        boxes = [(np.array(lo), np.array(hi)) for lo, hi in
+                 zip(np.concatenate([self.state_bounds[0], self.input_bounds[0]]),
+                     np.concatenate([self.state_bounds[1], self.input_bounds[1]]))]
+        return float(self.interval_reward(boxes)[0].lo)
+
+    @cached_property
     def interval_reward_gradient(self) -> IntervalFunction:
         return IntervalFunction(self._z_reward_gradient, "reward gradient")
 
