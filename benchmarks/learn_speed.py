@@ -55,7 +55,7 @@ def targets_rate(abst: certq.Abstraction, batch: int, repeats: int) -> float:
     """Pairs per CPU second of Backup.targets alone on batches of random live pairs."""
     backup = Backup(abst, GAMMA)
     q_low, q_high = backup.initial(0.0)
-    v_low, v_high = q_low.max(axis=1)[:, None], q_high.max(axis=1)[:, None]
+    v_low, v_high = backup.values(q_low, q_high)
     live = np.flatnonzero(np.diff(abst.indptr) > 0)
     rng = np.random.default_rng(0)
     batches = [rng.choice(live, batch) for _ in range(max(1, UPDATES_PER_RUN // 4 // batch))]

@@ -220,9 +220,10 @@ def _half_widths(rows: _Rows, inputs: InputSet) -> list[np.ndarray]:
     return out
 
 
-def _jacobian(model: Model) -> ca.SX:
+def _jacobian(model: Model, inputs_too: bool = True) -> ca.SX:
+    """df/d(x, u), or df/dx alone when the input cells are single values (zero widths)."""
     z = ca.vertcat(model.x, model.u)
-    return ca.jacobian(differentiable_form(model.next_state, z), z)
+    return ca.jacobian(differentiable_form(model.next_state, z), z if inputs_too else model.x)
 
 
 def _ball_constants(model: Model, grid: Grid, inputs: InputSet, rows_per_slab: int):
@@ -268,16 +269,18 @@ def _successor_boxes(model: Model, rows: _Rows, inputs: InputSet, method: str,
             r = _scaled_sum([(np.float64(lfx), np.float64(eta)), (np.float64(lfu), np.float64(mu))])
             radii = [r] * n
         else:
-            jac = bound_on_grid(_jacobian(model), axes, boxes, "dynamics Jacobian")
+            # Input values have zero widths: their columns would only ever be multiplied by 0.
+            columns = n if inputs.is_finite_set else z.numel()
+            jac = bound_on_grid(_jacobian(model, columns > n), axes, boxes, "dynamics Jacobian")
             widths = _half_widths(rows, inputs)
             if method in ("jacobian", "hybrid"):
                 radii = [_scaled_sum([(_magnitude(jac, i, j), widths[j])
-                                      for j in range(z.numel())]) for i in range(n)]
+                                      for j in range(columns)]) for i in range(n)]
             else:  # local-lipschitz: the ball with per-cell constants
                 eta = np.float64(max(np.max(h) for h in rows.half_widths))
                 mu = np.float64(np.max(inputs.half_widths)) if inputs.half_widths.size else 0.0
                 r = _scaled_sum([(_row_sum_max(jac, n, range(n)), eta),
-                                 (_row_sum_max(jac, n, range(n, z.numel())), np.float64(mu))])
+                                 (_row_sum_max(jac, n, range(n, columns)), np.float64(mu))])
                 radii = [r] * n
         lo_out, hi_out = [], []
         for i in range(n):

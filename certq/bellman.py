@@ -120,12 +120,14 @@ class Backup:
         with np.errstate(invalid="ignore"):
             return up(self._g_high[pairs] + up(self.gamma * best))
 
-    def targets(self, pairs: np.ndarray, q_low: np.ndarray,
-                q_high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def targets(self, pairs: np.ndarray, v_low: np.ndarray,
+                v_high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Backed-up values of a batch of pairs (flat ids), reading only their successors.
 
         This is the target of Algorithm 3: every successor is observed, the lower table takes
-        the least successor value and the upper table the greatest.
+        the least successor value and the upper table the greatest. ``v_low`` and ``v_high``
+        are successor values as :meth:`values` returns them (n_cells + 2: OUTSIDE and GOAL
+        last), so that each transition costs one gather.
         """
         abst = self.abstraction
         pairs = np.asarray(pairs, np.int64)
@@ -137,15 +139,9 @@ class Backup:
         if has.any():
             lo_h, n_h = lo[has], n[has]
             seg = np.cumsum(n_h) - n_h
-            pos = np.repeat(lo_h - seg, n_h) + np.arange(int(n_h.sum()))
-            succ = abst.indices[pos]
-            cells = np.minimum(succ, abst.n_cells - 1)
-            real = succ < abst.n_cells
-            pseudo = self._pseudo[np.maximum(succ - abst.n_cells, 0)]
-            v_low = np.where(real, q_low[cells].max(axis=1), pseudo)
-            v_high = np.where(real, q_high[cells].max(axis=1), pseudo)
-            low[has] = self._bellman_low(np.minimum.reduceat(v_low, seg), pairs[has])
-            high[has] = self._bellman_high(np.maximum.reduceat(v_high, seg), pairs[has])
+            succ = abst.indices[np.repeat(lo_h - seg, n_h) + np.arange(int(seg[-1] + n_h[-1]))]
+            low[has] = self._bellman_low(np.minimum.reduceat(v_low[succ], seg), pairs[has])
+            high[has] = self._bellman_high(np.maximum.reduceat(v_high[succ], seg), pairs[has])
         return self._combine(low, high, pairs)
 
     def residuals(self, q_low: np.ndarray, q_high: np.ndarray) -> tuple[float, float]:

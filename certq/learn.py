@@ -222,14 +222,14 @@ class _Table:
     """A Q-table, flat over pairs, with v(s) = max_a q(s, a) kept up to date and, for the
     table that drives the behaviour, its argmax (the greedy inputs)."""
 
-    def __init__(self, q: np.ndarray, greedy: bool) -> None:
+    def __init__(self, q: np.ndarray, greedy: bool, pseudo: np.ndarray) -> None:
         self.q = q
         self.flat = q.reshape(-1)
         self.n_in = q.shape[1]
-        self.values, self.argmax = _best(self.flat, np.arange(q.shape[0]), self.n_in, greedy)
-        # Backup.targets reads tables only through max_a q(s', a) of the successors, so this
-        # one-column view of the values gives the same targets with no reduction per transition.
-        self.column = self.values[:, None]
+        values, self.argmax = _best(self.flat, np.arange(q.shape[0]), self.n_in, greedy)
+        # The successor values Backup.targets reads: v(s) for every cell, then OUTSIDE, GOAL.
+        self.extended = np.concatenate([values, pseudo])
+        self.values = self.extended[:q.shape[0]]
 
     def set(self, pairs: np.ndarray, cells: np.ndarray, new: np.ndarray) -> None:
         """q(pairs) <- new, for the pairs of the given cells."""
@@ -251,8 +251,9 @@ def _learn(abst: Abstraction, settings: _Settings, reference: Solution | None,
     backup = Backup(abst, gamma)
     q_low, q_high = backup.initial(settings.init)
     by_high = two_tables and settings.behaviour == "high"
-    low = _Table(q_low, greedy=not by_high)
-    high = _Table(q_high, greedy=by_high) if two_tables else low
+    pseudo_values = backup.values(q_low[:0], q_high[:0])[0]  # the OUTSIDE and GOAL values
+    low = _Table(q_low, greedy=not by_high, pseudo=pseudo_values)
+    high = _Table(q_high, greedy=by_high, pseudo=pseudo_values) if two_tables else low
     greedy = (high if by_high else low).argmax
     n_in, n_cells = abst.n_inputs, abst.n_cells
     indptr, indices = abst.indptr, abst.indices
@@ -302,7 +303,7 @@ def _learn(abst: Abstraction, settings: _Settings, reference: Solution | None,
         mark[pairs] = order
         first = mark[pairs] == order  # one occurrence of each pair
         unique, touched = pairs[first], cells[first]
-        t_low, t_high = backup.targets(unique, low.column, high.column)
+        t_low, t_high = backup.targets(unique, low.extended, high.extended)
         low.set(unique, touched, _relax_low(low.flat[unique], t_low, alpha))
         if two_tables:
             high.set(unique, touched, _relax_high(high.flat[unique], t_high, alpha))

@@ -204,19 +204,19 @@ def test_leaving_forbidden_infinite_values():
     assert max(sol.history["error_low"][-1], sol.history["error_high"][-1]) <= 1e-3
 
 
-def test_targets_read_the_tables_only_through_their_values(car20):
-    """learn passes Backup.targets one-column tables of v(s) = max_a q(s, a); the targets must
-    be those of the full tables."""
+def test_targets_of_a_batch_equal_the_full_sweep(car20):
+    """learn backs up batches through Backup.targets on the successor values; they must be the
+    full sweep's values at those pairs, terminal and partly terminal cells included."""
     abst, _ = car20
     rng = np.random.default_rng(1)
     q_low = -2 * rng.random((abst.n_cells, abst.n_inputs))
     q_high = q_low + rng.random(q_low.shape)
     pairs = rng.integers(0, abst.n_pairs, 500)
     backup = Backup(abst, GAMMA)
-    full = backup.targets(pairs, q_low, q_high)
-    columns = backup.targets(pairs, q_low.max(axis=1)[:, None], q_high.max(axis=1)[:, None])
-    for a, b in zip(full, columns):
-        assert np.array_equal(a, b)
+    batch = backup.targets(pairs, *backup.values(q_low, q_high))
+    sweep = backup.sweep(q_low, q_high)
+    for a, b in zip(batch, sweep):
+        assert np.array_equal(a, b.reshape(-1)[pairs])
 
 
 # ----------------------------------------------------------------------- uniform baseline
