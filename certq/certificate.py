@@ -397,6 +397,11 @@ def certify(model: Model, *, cells: object = None, eta: object = None, inputs: o
 
 
 # ------------------------------------------------------------------------ statements
+def _residual(r: float) -> str:
+    """A residual for people: an exact fixed point (r rounded up from 0) reads as 0."""
+    return "0" if r < 1e-300 else f"{r:.3g}"
+
+
 def _fmt(v: float) -> str:
     return "inf" if math.isinf(v) else f"{v:.4g}"
 
@@ -408,11 +413,13 @@ def _statements(c: Certificate) -> tuple[list[str], list[str]]:
     notes: list[str] = []
     values = "input values" if a.inputs.is_finite_set else "input cells"
     tables = (f"solver {s.solver!r}; the tables are moved outward by residual / (1 - gamma), "
-              f"residuals {s.residual_low:.3g} (low) and {s.residual_high:.3g} (high), so they "
+              f"residuals {_residual(s.residual_low)} (low) and {_residual(s.residual_high)} "
+              f"(high), so they "
               f"bound the exact fixed points whatever the solver reached")
     cond.append(
-        f"Value bounds (Theorem 3, a posteriori): for every state x in a cell s and every input "
-        f"v in the {values[:-1]} a, the true optimal Q-value q(x, v) lies between "
+        f"Value bounds (Theorem 3, a posteriori): for every state x in a cell s and "
+        f"{'the input value a' if a.inputs.is_finite_set else 'every input v in the input cell a'}"
+        f", the true optimal Q-value q(x, {'a' if a.inputs.is_finite_set else 'v'}) lies between "
         f"q_low(s, a) and q_high(s, a) ({tables}). epsilon = {_fmt(c.epsilon)} is the largest "
         f"gap over all pairs: each table is within epsilon of the true Q-value everywhere. "
         f"gap.png maps the gap of the input the 'low' controller applies. This needs only a "
@@ -468,8 +475,10 @@ def _statements(c: Certificate) -> tuple[list[str], list[str]]:
                  f"half-widths ({_fmt(2 * c.epsilon_paper)} reading eta as the width, as its "
                  f"proof does). It is not a guarantee (docs/theory.md, Theorem 5 erratum)")
     else:
-        paper = (f"The paper's Theorem 5 bound for {horizon} is infinite: some of its "
-                 f"Lipschitz constants are (see above), or its recursion diverges. It would "
+        why = ("some of its Lipschitz constants are (see above)" if any(
+            math.isinf(c.lipschitz[k]) for k in ("L_fx", "L_fu", "L_gx", "L_gu"))
+            else "its recursion diverges (gamma L_fx >= 1)")
+        paper = (f"The paper's Theorem 5 bound for {horizon} is infinite: {why}. It would "
                  f"not be a guarantee anyway (docs/theory.md, Theorem 5 erratum)")
     violated = c.paper_violated
     if violated is not None:

@@ -84,6 +84,8 @@ def _run_spec(args: argparse.Namespace) -> dict:
     }
     if spec["model"] is None:
         raise UserError("name a model (a bundled name or a path to a model file)")
+    if Path(spec["model"]).is_file():  # recorded absolute: simulate/export may run elsewhere
+        spec["model"] = str(Path(spec["model"]).resolve())
     unknown = set(conf) - set(spec)
     if unknown:
         raise UserError(f"unknown keys in the config file: {', '.join(sorted(unknown))}")

@@ -71,8 +71,9 @@ class Solution:
     def sound_high(self) -> np.ndarray:
         return sound_shift(self.q_high, self.residual_high, self.gamma, "high")
 
-    def controller(self, kind: str = "certified") -> Controller:
-        """The refined state feedback of one of ``certq.controller.KINDS``."""
+    def controller(self, kind: str = "low") -> Controller:
+        """The refined state feedback of one of ``certq.controller.KINDS``; "low" (argmax of
+        q_low) is the one the reach certificate speaks of."""
         return Controller(self.abstraction, policy(self.q_low, self.q_high, kind), kind)
 
     # -------------------------------------------------------------------- files

@@ -21,7 +21,6 @@ import math
 import numbers
 from dataclasses import dataclass
 
-import cvxpy as cp
 import numpy as np
 
 LMI_MARGIN = 0.5
@@ -182,6 +181,8 @@ def solve_lmi(M: np.ndarray, gamma: float) -> LmiResult:
     matches rho(gamma*M) < 1 down to |rho - 1| ~ 1e-9; closer to 1, a stable M may come back
     "infeasible" or "solver_error" (conservative), an unstable one is never certified.
     """
+    import cvxpy as cp  # imported here: it costs a second, and only the LMI needs it
+
     try:
         arr = np.asarray(M, dtype=float)
     except (TypeError, ValueError) as exc:

@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 
 import certq
+from lipschitz_models import clip as _clip
+from lipschitz_models import contraction, van_der_pol
 from certq.apriori import (eps_apriori, eps_corrected, paper_bound, select_discretization,
                            successor_spread, value_lipschitz)
 from certq.lipschitz import lipschitz_constants
@@ -19,19 +21,6 @@ from certq.stability import lipschitz_recursion
 
 HORIZONS = (1, 2, 5, 10, 20, 50)
 GAMMA = 0.9
-
-
-def _clip(e: ca.SX, lo: list, hi: list) -> ca.SX:
-    return ca.fmin(ca.fmax(e, ca.DM(lo)), ca.DM(hi))
-
-
-def van_der_pol() -> certq.Model:
-    """Euler Van der Pol (tau = 0.05), clipped to its box, reward -|x|^2, no goal."""
-    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
-    tau = 0.05
-    f = ca.vertcat(x[0] + tau * x[1], x[1] + tau * (2 * (1 - x[0] ** 2) * x[1] - x[0] + u))
-    return certq.Model(x, u, _clip(f, [-2, -3], [2, 3]), ([-2, -3], [2, 3]), ([-1], [1]),
-                       reward=-(x[0] ** 2 + x[1] ** 2), name="vdp_clipped")
 
 
 def pendulum() -> certq.Model:
@@ -50,13 +39,6 @@ def linear() -> certq.Model:
     f = ca.mtimes(ca.DM([[1.0, 0.1], [-0.1, 0.9]]), x) + ca.DM([0.0, 0.1]) * u
     return certq.Model(x, u, _clip(f, [-1, -1], [1, 1]), ([-1, -1], [1, 1]), ([-1], [1]),
                        reward=-(x[0] ** 2 + x[1] ** 2 + 0.1 * u ** 2), name="linear_clipped")
-
-
-def contraction() -> certq.Model:
-    """x' = 0.5 sin(x) + 0.3 u maps [-1, 1] into itself; no clipping needed."""
-    x, u = ca.SX.sym("x"), ca.SX.sym("u")
-    return certq.Model(x, u, 0.5 * ca.sin(x) + 0.3 * u, ([-1], [1]), ([-1], [1]),
-                       reward=-x ** 2 + 0.2 * u * x, name="contraction")
 
 
 CASES = [(van_der_pol, (20, 40, 80)), (pendulum, (20, 40, 80)), (linear, (20, 40, 80)),

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import certq
+from lipschitz_models import contraction, van_der_pol
 from certq.certificate import Certificate, certify, default_cells, default_input_values
 from certq.lipschitz import lipschitz_constants
 from certq.solution import Solution
@@ -19,24 +20,6 @@ from certq.solve import solve
 from certq.stability import recursion_limit
 
 START = ([-0.6, 0.0], [-0.4, 0.0])
-
-
-def _clip(e: ca.SX, lo: list, hi: list) -> ca.SX:
-    return ca.fmin(ca.fmax(e, ca.DM(lo)), ca.DM(hi))
-
-
-def contraction() -> certq.Model:
-    x, u = ca.SX.sym("x"), ca.SX.sym("u")
-    return certq.Model(x, u, 0.5 * ca.sin(x) + 0.3 * u, ([-1], [1]), ([-1], [1]),
-                       reward=-x ** 2 + 0.2 * u * x, name="contraction")
-
-
-def van_der_pol() -> certq.Model:
-    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
-    tau = 0.05
-    f = ca.vertcat(x[0] + tau * x[1], x[1] + tau * (2 * (1 - x[0] ** 2) * x[1] - x[0] + u))
-    return certq.Model(x, u, _clip(f, [-2, -3], [2, 3]), ([-2, -3], [2, 3]), ([-1], [1]),
-                       reward=-(x[0] ** 2 + x[1] ** 2), name="vdp_clipped")
 
 
 @pytest.fixture(scope="module")

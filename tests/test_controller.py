@@ -48,7 +48,8 @@ def test_kinds_pick_the_argmax(sol):
     assert KINDS == ("low", "high", "certified")
     np.testing.assert_array_equal(sol.controller("low").policy, sol.q_low.argmax(axis=1))
     np.testing.assert_array_equal(sol.controller("high").policy, sol.q_high.argmax(axis=1))
-    cert = sol.controller()
+    assert sol.controller().kind == "low"  # the controller the reach certificate speaks of
+    cert = sol.controller("certified")
     assert cert.kind == "certified" and cert.abstraction is sol.abstraction
     chosen = sol.q_low[np.arange(sol.abstraction.n_cells), cert.policy]
     assert np.all(chosen >= sol.v_low - CERTIFIED_TOLERANCE * np.maximum(1, np.abs(sol.v_low)))
