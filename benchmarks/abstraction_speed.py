@@ -32,7 +32,8 @@ import numpy as np  # noqa: E402
 import certq  # noqa: E402
 from certq import Abstraction, Model  # noqa: E402
 from certq.catalog import load_model  # noqa: E402
-from certq.inclusion import IntervalFunction, differentiable_form  # noqa: E402
+from certq.inclusion import (IntervalFunction, differentiable_form, may_be_undefined,  # noqa: E402
+                             may_jump)
 from certq.interval import down, up  # noqa: E402
 
 CELLS = (300, 300)
@@ -67,6 +68,8 @@ class NaiveJacobian:
         jac = ca.jacobian(differentiable_form(model.next_state, z), z)
         self.jacobian = IntervalFunction(ca.Function("J", [z], [jac]), "dynamics Jacobian")
         self.reward = IntervalFunction(ca.Function("g", [z], [model.reward]), "reward")
+        # As in certq.abstract: where the interval image is needed anyway, intersect with it.
+        self.intersect = may_jump(model.next_state, z) or may_be_undefined(model.next_state, z)
 
     def pair(self, abst: Abstraction, edges: list[np.ndarray], s: int,
              a: int) -> tuple[set[int], tuple[float, float]]:
@@ -91,6 +94,8 @@ class NaiveJacobian:
             for j in range(n + m.m):
                 r = up(r + (0.0 if h[j] == 0 else up(mag[i, j] * h[j])))
             b_lo[i], b_hi[i] = down(centre[i].lo - r), up(centre[i].hi + r)
+            if self.intersect:
+                b_lo[i], b_hi[i] = max(b_lo[i], image[i].lo), min(b_hi[i], image[i].hi)
             if image[i].jump:
                 b_lo[i], b_hi[i] = image[i].lo, image[i].hi
             undefined |= bool(image[i].undefined) | bool(centre[i].undefined)

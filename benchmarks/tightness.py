@@ -180,9 +180,10 @@ term's slope shrinks with the cell and certq stores fewer successors on fine gri
   `hybrid` ({hybrid_big:.2f}) store slightly fewer successors than `jacobian`
   ({jacobian_big:.2f}) on the paper car.
 * **Clipping and the mean-value box.** The gym map clips position and velocity, so it never
-  leaves the state box. The `jacobian` box is centred on the clipped image and can reach past a
-  wall: at {big} x {big} it stores OUTSIDE for {gym_out_jac} gym pairs, against
-  {gym_out_hyb} for `hybrid`, which intersects it with the interval image.
+  leaves the state box, but a box centred on the clipped image can reach past a wall. Its tape
+  may jump (the inelastic wall), so certq computes the interval image anyway and `jacobian`
+  intersects its box with it: at {big} x {big} it stores OUTSIDE for {gym_out_jac} gym pairs
+  ({gym_out_hyb} for `hybrid`). The ball methods are left as the paper defines them.
 """
 
 

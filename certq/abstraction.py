@@ -14,9 +14,9 @@ Methods (all sound; they differ in tightness):
 * ``"jacobian"`` (default): per-dimension radii r_i = sum_j sup|df_i/dx_j| h_j
   + sum_k sup|df_i/du_k| w_k around an enclosure of f(centre, input centre);
 * ``"interval"``: the natural interval image of the pair's box;
-* ``"hybrid"``: the intersection of the two boxes above (the ball methods and "jacobian" take
-  this intersection too wherever the interval image is computed anyway, i.e. for tapes that
-  may jump or be undefined);
+* ``"hybrid"``: the intersection of the two boxes above ("jacobian" takes this intersection
+  too wherever the interval image is computed anyway, i.e. for tapes that may jump or be
+  undefined);
 * ``"lipschitz"``: the paper's ball f(s_c, a_c) + (L_fx eta + L_fu mu) B in the infinity
   norm, with global constants bounded over the whole domain (or given);
 * ``"local-lipschitz"``: the same ball with the constants bounded cell by cell.
@@ -292,9 +292,11 @@ def _successor_boxes(model: Model, rows: _Rows, inputs: InputSet, method: str,
         if image is not None:
             for i in range(n):
                 i_lo, i_hi = image.entry(i)
-                # Both boxes hold the image: where the interval image is at hand anyway, the
-                # intersection is free (this is what "hybrid" always computes).
-                lo, hi = np.maximum(lo_out[i], i_lo), np.minimum(hi_out[i], i_hi)
+                lo, hi = lo_out[i], hi_out[i]
+                if method in ("jacobian", "hybrid"):
+                    # Both boxes hold the image: where the interval image is at hand anyway,
+                    # the intersection is free. The ball methods stay the paper's ball.
+                    lo, hi = np.maximum(lo, i_lo), np.minimum(hi, i_hi)
                 # Where the component may jump, mean-value bounds fail: use its interval image.
                 jump = image.flags(i)[0]
                 lo_out[i] = np.where(jump, i_lo, lo)
