@@ -129,7 +129,9 @@ class IntervalFunction:
 
     @staticmethod
     def _compile(fn: ca.Function) -> list[_Instruction]:
-        """Read the tape once; find the ADDs that join the two halves of an if_else."""
+        """Read the tape once; find the ADDs that join the two halves of an if_else, and the
+        exact ones sign(x**2 + c) (c > 0) that :func:`differentiable_form` multiplies its
+        constants by: they are constants 1, not arrays over the axis of x."""
         raw = [(fn.instruction_id(k), tuple(fn.instruction_input(k)),
                 tuple(fn.instruction_output(k))) for k in range(fn.n_instructions())]
         # Track which instruction last wrote each work slot to find if_else pairs.
@@ -142,14 +144,17 @@ class IntervalFunction:
                 source.append(tuple(writer.get(i, -1) for i in ins))
             if op != ca.OP_OUTPUT:
                 writer[outs[0]] = k
+        const = [fn.instruction_constant(k) if op == ca.OP_CONST else 0.0
+                 for k, (op, _, _) in enumerate(raw)]
         program = []
         for k, (op, ins, outs) in enumerate(raw):
             fused = None
             if op == ca.OP_ADD:
                 w1, w2 = source[k]
                 fused = _if_else_pair(raw, source, w1, w2) or _if_else_pair(raw, source, w2, w1)
-            const = fn.instruction_constant(k) if op == ca.OP_CONST else 0.0
-            program.append(_Instruction(op, ins, outs, const, fused))
+            if op == ca.OP_SIGN and _is_exact_one(raw, source, const, source[k][0]):
+                op, const[k] = ca.OP_CONST, 1.0
+            program.append(_Instruction(op, ins, outs, const[k], fused))
         return program
 
     def __call__(self, inputs: Sequence[Pair]) -> list[Bound]:
@@ -218,6 +223,17 @@ def _branch_flags(c: tuple, a: tuple, b: tuple) -> iv.Flags:
     """
     may_a, may_b = ~iv.zero(c[:2]), ~iv.nonzero(c[:2])
     return iv.Flags(c[2] | (a[2] & may_a) | (b[2] & may_b), c[3] | (a[3] & may_a) | (b[3] & may_b))
+
+
+def _is_exact_one(raw, source, const: list[float], k: int) -> bool:
+    """Whether instruction k is sq(input) + c with a constant c > 0: its sign is 1 everywhere."""
+    if k < 0 or raw[k][0] != ca.OP_ADD:
+        return False
+    for sq, c in (source[k], source[k][::-1]):
+        if min(sq, c) >= 0 and raw[sq][0] == ca.OP_SQ and raw[c][0] == ca.OP_CONST and \
+                const[c] > 0 and source[sq][0] >= 0 and raw[source[sq][0]][0] == ca.OP_INPUT:
+            return True
+    return False
 
 
 def _if_else_pair(raw, source, first: int, second: int) -> tuple[int, int] | None:
@@ -344,15 +360,22 @@ def differentiable_form(expr: ca.SX, symbols: ca.SX) -> ca.SX:
     that the denominator is never 0 and bounds it by infinity. The derivative of the selection,
     if_else(a >= b, da, db), is bounded by the hull of the two branches instead, which holds
     the generalised gradient at the kink, so mean-value bounds stay sound.
+
+    Every nonzero constant c is written c * sign(z_0**2 + 1), an exact 1 (as a float and as an
+    interval, without a jump) that CasADi cannot fold: differentiation would otherwise fold
+    products and sums of constants to the nearest float (d/dy of 0.1*y + 0.7*y would be the
+    constant fl(0.8)), and the interval evaluator could not round them outward.
     """
     fn = ca.Function("rebuild", [symbols], [ca.vec(expr)])
+    one = ca.sign(symbols[0] ** 2 + 1) if symbols.numel() else ca.SX(1)
     work: dict[int, ca.SX] = {}
     out = [ca.SX(0)] * fn.nnz_out(0)
     for k in range(fn.n_instructions()):
         op = fn.instruction_id(k)
         ins, outs = fn.instruction_input(k), fn.instruction_output(k)
         if op == ca.OP_CONST:
-            work[outs[0]] = ca.SX(fn.instruction_constant(k))
+            c = fn.instruction_constant(k)
+            work[outs[0]] = ca.SX(c) if c == 0 else c * one
         elif op == ca.OP_INPUT:
             work[outs[0]] = symbols[ins[1]]
         elif op == ca.OP_OUTPUT:

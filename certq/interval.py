@@ -42,12 +42,14 @@ class Flags:
 
 def down(x: Array) -> Array:
     """The next float below ``x``: one ulp of outward rounding for a lower bound."""
-    return np.nextafter(x, -INF)
+    with np.errstate(over="ignore"):  # below -MAX is -inf, the right lower bound
+        return np.nextafter(x, -INF)
 
 
 def up(x: Array) -> Array:
     """The next float above ``x``."""
-    return np.nextafter(x, INF)
+    with np.errstate(over="ignore"):
+        return np.nextafter(x, INF)
 
 
 def _widen_down(x: Array, ulps: float) -> Array:

@@ -292,36 +292,53 @@ def _finite(v: float) -> float:
     return float(np.clip(v, -MAX, MAX))
 
 
+_HOW = st.sampled_from(("special", "special", "float", "log"))
+_WIDTH = st.sampled_from(("point", "ulps", "ulps", "relative", "absolute"))
+_SIDE = st.sampled_from(("none",) * 6 + ("lo", "hi", "both"))
+_SIGN, _NUDGE, _ULPS = st.sampled_from((-1.0, 1.0)), st.integers(-3, 3), st.integers(0, 10)
+_DIGITS, _UNIT = st.integers(1, 15), st.floats(0, 1)
+
+
+@lru_cache(maxsize=None)
+def _scaled(scale: float) -> tuple[st.SearchStrategy, ...]:
+    return (st.floats(-scale, scale, allow_nan=False, allow_infinity=False),
+            st.floats(-300, float(np.log10(scale)), allow_nan=False),
+            st.floats(0, scale, allow_nan=False))
+
+
 @st.composite
-def boxes(draw, centre: st.SearchStrategy, scale: float, unbounded: bool = False) -> Box:
-    """A box around a special or random point: a point, a few ulps, relative or wide."""
-    how = draw(st.sampled_from(("special", "special", "float", "log")))
+def _box(draw, centre: st.SearchStrategy, scale: float, unbounded: bool) -> Box:
+    anywhere, exponent, width_up_to = _scaled(scale)
+    how = draw(_HOW)
     if how == "special":
         c = draw(centre)
     elif how == "float":
-        c = draw(st.floats(-scale, scale, allow_nan=False, allow_infinity=False))
+        c = draw(anywhere)
     else:
-        e = draw(st.floats(-300, float(np.log10(scale)), allow_nan=False))
         with np.errstate(over="ignore"):
-            c = draw(st.sampled_from((-1.0, 1.0))) * float(min(np.power(10.0, e), MAX))
-    c = _finite(steps(c, draw(st.integers(-3, 3))))
-    width = draw(st.sampled_from(("point", "ulps", "ulps", "relative", "absolute")))
+            c = draw(_SIGN) * float(min(np.power(10.0, draw(exponent)), MAX))
+    c = _finite(steps(c, draw(_NUDGE)))
+    width = draw(_WIDTH)
     if width == "point":
         lo = hi = c
     elif width == "ulps":
-        lo = _finite(steps(c, -draw(st.integers(0, 10))))
-        hi = _finite(steps(c, draw(st.integers(0, 10))))
+        lo, hi = _finite(steps(c, -draw(_ULPS))), _finite(steps(c, draw(_ULPS)))
     else:
-        w = abs(c) * 10.0 ** -draw(st.integers(1, 15)) if width == "relative" else \
-            draw(st.floats(0, scale, allow_nan=False))
+        w = abs(c) * 10.0 ** -draw(_DIGITS) if width == "relative" else draw(width_up_to)
         with np.errstate(over="ignore"):
-            lo = float(np.clip(c - w * draw(st.floats(0, 1)), -MAX, MAX))
-            hi = float(np.clip(c + w * draw(st.floats(0, 1)), -MAX, MAX))
+            lo = float(np.clip(c - w * draw(_UNIT), -MAX, MAX))
+            hi = float(np.clip(c + w * draw(_UNIT), -MAX, MAX))
     if unbounded:
-        side = draw(st.sampled_from(("none",) * 6 + ("lo", "hi", "both")))
+        side = draw(_SIDE)
         lo = -INF if side in ("lo", "both") else lo
         hi = INF if side in ("hi", "both") else hi
     return (lo, hi) if lo <= hi else (hi, lo)
+
+
+@lru_cache(maxsize=None)
+def boxes(centre: st.SearchStrategy, scale: float, unbounded: bool = False) -> st.SearchStrategy:
+    """Boxes around a special or random point: a point, a few ulps, relative or wide."""
+    return _box(centre, scale, unbounded)
 
 
 def box_points(box: Box, rng: np.random.Generator) -> list[float]:
@@ -673,6 +690,20 @@ def trees(draw, depth: int, n_vars: int):
     return ("op", name, *kids)
 
 
+def _tree_constants(t) -> set[float]:
+    if t[0] == "const":
+        return {abs(t[1])}
+    return set().union(*(_tree_constants(k) for k in t[2:])) if t[0] != "var" else set()
+
+
+def reassociated(t, fn: ca.Function) -> bool:
+    """Whether CasADi folded constants of the tree into new ones (c1 * (y * c2) is stored as
+    fl(c1 * c2) * y): the tape then differs from the tree by roundings of its own."""
+    consts = _tree_constants(t) | {0.0, 1.0}
+    return any(abs(fn.instruction_constant(k)) not in consts for k in range(fn.n_instructions())
+               if fn.instruction_id(k) == ca.OP_CONST)
+
+
 def to_sx(t, syms: list[ca.SX], folded: list[ca.SX] | None = None) -> ca.SX:
     """The CasADi expression of a tree; operation nodes that CasADi folds to a constant (it
     simplifies x / x to 1, then rounds exp(1)) are collected in ``folded``."""
@@ -687,18 +718,15 @@ def to_sx(t, syms: list[ca.SX], folded: list[ca.SX] | None = None) -> ca.SX:
     return r
 
 
-def to_mp(t, point: tuple[mp.mpf, ...], kinks: list | None = None) -> mp.mpf:
+def to_mp(t, point: tuple[mp.mpf, ...]) -> mp.mpf:
     """Exact value of a tree; raises _Skip where a sub-expression is undefined or huge."""
     if t[0] == "var":
         return point[t[1]]
     if t[0] == "const":
         return mp.mpf(t[1])
     if t[0] == "if":
-        return to_mp(t[3] if to_mp(t[2], point, kinks) != 0 else t[4], point, kinks)
-    kids = [to_mp(k, point, kinks) for k in t[2:]]
-    if kinks is not None and t[1] in ("fmin", "fmax", "fabs", "hypot"):
-        kinks.append(max(abs(k) for k in kids) if t[1] in ("fabs", "hypot") else
-                     abs(kids[0] - kids[1]))
+        return to_mp(t[3] if to_mp(t[2], point) != 0 else t[4], point)
+    kids = [to_mp(k, point) for k in t[2:]]
     if t[1] in ("sin", "cos", "tan") and abs(kids[0]) > 1e6:
         raise _Skip
     v = OPS[t[1]].exact(*kids)
@@ -707,16 +735,19 @@ def to_mp(t, point: tuple[mp.mpf, ...], kinks: list | None = None) -> mp.mpf:
     return v
 
 
-@st.composite
-def tree_box(draw) -> Box:
-    return draw(boxes(st.sampled_from([0.0, 1.0, -1.0, 0.5, float(np.pi / 2)]), 4.0))
+_TREE_CENTRES = st.sampled_from([0.0, 1.0, -1.0, 0.5, float(np.pi / 2)])
+
+
+def tree_box() -> st.SearchStrategy:
+    return boxes(_TREE_CENTRES, 4.0)
 
 
 def _run_tree(data, n_vars: int) -> None:
     t = data.draw(trees(data.draw(st.integers(1, 5)), n_vars))
     syms, folded = [ca.SX.sym(f"x{i}") for i in range(n_vars)], []
-    fn = IntervalFunction(ca.Function("tree", syms, [to_sx(t, syms, folded)]))
-    assume(not folded)
+    tape = ca.Function("tree", syms, [to_sx(t, syms, folded)])
+    assume(not folded and not reassociated(t, tape))
+    fn = IntervalFunction(tape)
     box_list = [data.draw(tree_box()) for _ in range(n_vars)]
     rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
     (b,) = fn([(np.float64(lo), np.float64(hi)) for lo, hi in box_list])
@@ -833,6 +864,47 @@ def smooth_trees(draw, depth: int):
     return ("op", name, *kids)
 
 
+_DUAL: dict[str, Callable] = {  # (value, derivative) of each smooth operation
+    "add": lambda a, b: (a[0] + b[0], a[1] + b[1]),
+    "sub": lambda a, b: (a[0] - b[0], a[1] - b[1]),
+    "mul": lambda a, b: (a[0] * b[0], a[0] * b[1] + a[1] * b[0]),
+    "neg": lambda a: (-a[0], -a[1]), "sq": lambda a: (a[0] ** 2, 2 * a[0] * a[1]),
+    "twice": lambda a: (2 * a[0], 2 * a[1]),
+    "sin": lambda a: (mp.sin(a[0]), mp.cos(a[0]) * a[1]),
+    "cos": lambda a: (mp.cos(a[0]), -mp.sin(a[0]) * a[1]),
+    "atan": lambda a: (mp.atan(a[0]), a[1] / (1 + a[0] ** 2)),
+    "tanh": lambda a: (mp.tanh(a[0]), (1 - mp.tanh(a[0]) ** 2) * a[1]),
+    "exp": lambda a: (mp.exp(a[0]), mp.exp(a[0]) * a[1]),
+    "fmin": lambda a, b: a if a[0] < b[0] else b, "fmax": lambda a, b: a if a[0] > b[0] else b,
+    "hypot": lambda a, b: (mp.hypot(a[0], b[0]),
+                           (a[0] * a[1] + b[0] * b[1]) / mp.hypot(a[0], b[0])),
+    "fabs": lambda a: (abs(a[0]), mp.sign(a[0]) * a[1]),
+}
+_NOISE = mp.mpf(10) ** -45  # far below float resolution, far above 60-digit rounding
+
+
+def to_dual(t, point: tuple[mp.mpf, ...], j: int, kinks: list[mp.mpf]) -> tuple[mp.mpf, mp.mpf]:
+    """Exact value and derivative in variable j of a smooth tree (forward mode, 60 digits);
+    records in ``kinks`` how close each fmin/fmax/fabs/hypot comes to its kink, and raises
+    _Skip at a kink (the derivative is then the hull of both sides, not one value)."""
+    if t[0] == "var":
+        return point[t[1]], mp.mpf(int(t[1] == j))
+    if t[0] == "const":
+        return mp.mpf(t[1]), mp.mpf(0)
+    kids = [to_dual(k, point, j, kinks) for k in t[2:]]
+    v = [k[0] for k in kids]
+    if t[1] in ("fmin", "fmax"):
+        kinks.append(abs(v[0] - v[1]) / (1 + abs(v[0]) + abs(v[1])))
+    elif t[1] in ("fabs", "hypot"):
+        kinks.append(max(abs(x) for x in v))
+    if kinks and kinks[-1] < _NOISE:
+        raise _Skip
+    out = _DUAL[t[1]](*kids)
+    if not mp.isfinite(out[0]) or abs(out[0]) > 1e300 or abs(out[1]) > 1e300:
+        raise _Skip
+    return out
+
+
 def _run_diff(data) -> None:
     t = data.draw(smooth_trees(4))
     t = t if _has_var(t) else ("var", 0)
@@ -844,6 +916,7 @@ def _run_diff(data) -> None:
     form = differentiable_form(expr, z)
     assert not tape_ops(form, z) & {ca.OP_FMIN, ca.OP_FMAX}
     f0, f1 = ca.Function("f0", [z], [expr]), ca.Function("f1", [z], [form])
+    assume(not reassociated(t, f0))  # the oracle differentiates the tree, which is the tape
     rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
     for p in rng.uniform(-3, 3, (4, 2)):
         v0, v1 = float(f0(p)), float(f1(p))
@@ -852,26 +925,23 @@ def _run_diff(data) -> None:
     box_list = [data.draw(tree_box()) for _ in range(2)]
     bounds = dict(zip(jac.positions, jac([(np.float64(a), np.float64(b)) for a, b in box_list])))
     for p in combos([box_points(bx, rng) for bx in box_list], rng, 4):
-        point, kinks = tuple(map(_mp, p)), []
-        try:
-            to_mp(t, point, kinks)
-        except _Skip:
-            continue
-        if kinks and min(kinks) < mp.mpf(10) ** -20:
-            continue  # at (or next to) a kink the derivative is the hull of both sides
+        point = tuple(map(_mp, p))
         for j in range(2):
-            order = (1, 0) if j == 0 else (0, 1)
-            # mpmath steps by about 2**-220: a tiny coordinate needs that much more precision
-            extra = 20 + max(0, -int(mp.mag(point[j]))) if point[j] else 20
+            kinks: list[mp.mpf] = []
             try:
-                d = mp.diff(lambda a, b: to_mp(t, (a, b)), point, order, addprec=extra)
+                _, d = to_dual(t, point, j, kinks)
             except _Skip:
                 continue
             b = bounds.get((0, j))
             if b is None:
-                assert abs(d) < mp.mpf(10) ** -30, (t, j, p, d)
+                assert d == 0, (t, j, p, d)
             else:
                 assert mp.mpf(float(b.lo)) <= d <= mp.mpf(float(b.hi)), (t, j, box_list, p, d, b)
+            if all(x == 0 or 1e-3 <= abs(x) <= 1e3 for x in point) and min(kinks) > 1e-20:
+                # the forward-mode oracle agrees with mpmath's numerical differentiation
+                order = (1, 0) if j == 0 else (0, 1)
+                numeric = mp.diff(lambda a, b: to_mp(t, (a, b)), point, order)
+                assert abs(numeric - d) <= mp.mpf(10) ** -30 * (1 + abs(d)), (t, j, p, d, numeric)
 
 
 @sweep(FAST // 2)
@@ -885,6 +955,65 @@ def test_differentiable_form(data) -> None:
 @given(data=st.data())
 def test_differentiable_form_slow(data) -> None:
     _run_diff(data)
+
+
+_FOLDING: list[tuple[Callable, Callable]] = [  # (f(c1, c2, y), exact df/dy)
+    (lambda c1, c2, y: c1 * y + c2 * y, lambda c1, c2, y: c1 + c2),
+    (lambda c1, c2, y: c1 * y - c2 * y, lambda c1, c2, y: c1 - c2),
+    (lambda c1, c2, y: y / c1 + c2 * y, lambda c1, c2, y: 1 / c1 + c2),
+    (lambda c1, c2, y: (c1 * y) ** 2, lambda c1, c2, y: 2 * c1 * c1 * y),
+    (lambda c1, c2, y: c1 * ca.exp(c2 * y), lambda c1, c2, y: c1 * c2 * mp.exp(c2 * y)),
+    (lambda c1, c2, y: ca.fmax(c1 * y + c2 * y, 0.5 * y),
+     lambda c1, c2, y: c1 + c2 if (c1 + c2) * y > y / 2 else mp.mpf(0.5)),
+]
+
+
+def _run_folding(data) -> None:
+    """Differentiation must not round constant arithmetic (CasADi folds d/dy of 0.1*y + 0.7*y
+    to the float 0.8 unless differentiable_form keeps the constants opaque)."""
+    f, df = data.draw(st.sampled_from(_FOLDING))
+    c1, c2 = (data.draw(st.floats(-1e3, 1e3, allow_nan=False).filter(lambda c: abs(c) > 1e-3))
+              for _ in range(2))
+    y0 = data.draw(st.floats(-10, 10, allow_nan=False))
+    y = ca.SX.sym("y")
+    expr = ca.jacobian(differentiable_form(f(c1, c2, y), y), y)
+    d = df(mp.mpf(c1), mp.mpf(c2), mp.mpf(y0))
+    if expr.nnz() == 0:  # CasADi simplified c * y - c * y to 0
+        assert d == 0
+        return
+    (b,) = IntervalFunction(ca.Function("J", [y], [expr]))([(np.float64(y0), np.float64(y0))])
+    assert mp.mpf(float(b.lo)) <= d <= mp.mpf(float(b.hi)), (c1, c2, y0, d, b)
+
+
+@sweep(FAST)
+@given(data=st.data())
+def test_jacobian_constants_are_not_rounded(data) -> None:
+    _run_folding(data)
+
+
+@pytest.mark.slow
+@sweep(SLOW)
+@given(data=st.data())
+def test_jacobian_constants_are_not_rounded_slow(data) -> None:
+    _run_folding(data)
+
+
+def test_opaque_constants_keep_shapes() -> None:
+    """The exact ones of differentiable_form are scalars: a Jacobian entry is still computed
+    over the axes it depends on only, and sign(x**2 + c) is 1 only when c > 0."""
+    x, y, u = ca.SX.sym("x"), ca.SX.sym("y"), ca.SX.sym("u")
+    z = ca.vertcat(x, y, u)
+    f = ca.vertcat(x + 0.1 * y, y + 0.05 * ca.sin(x) + 0.7 * u * u)
+    jac = ca.jacobian(differentiable_form(f, z), z)
+    boxes = [(np.linspace(0, 1, k)[:, None],) * 2 for k in (3, 4, 5)]
+    g = bound_on_grid(jac, [x, y, u], boxes)
+    assert np.shape(g.entry(1, 2)[0]) == (1, 1, 5) and np.shape(g.entry(0, 1)[0]) == ()
+    assert np.shape(g.entry(1, 0)[0]) == (3, 1, 1)
+    f = IntervalFunction(ca.Function("s", [x], [ca.vertcat(ca.sign(x**2 + 0.5),
+                                                           ca.sign(x**2 - 0.5))]))
+    one, other = f([(np.zeros(4), np.ones(4))])
+    assert (one.lo, one.hi) == (1.0, 1.0) and np.shape(one.lo) == ()
+    assert other.jump.all() and list(other.lo) == [-1.0] * 4
 
 
 # ------------------------------------------------------------------ tape inspection
