@@ -446,10 +446,10 @@ def _statements(c: Certificate) -> tuple[list[str], list[str]]:
                 f"Some cell meeting the start box [{lo}, {hi}] is not certified to reach "
                 f"the goal.")
         if np.all(a.g_low[~a.terminal] == -1) and np.all(a.g_high[~a.terminal] == -1):
-            text = (f"With a reward of -1 per step, a value V means T = log(1 + (1 - gamma) V) "
-                    f"/ log(gamma) steps to the goal: q_low bounds the steps from above, q_high "
-                    f"from below, and their gap is the spread between the worst and the best "
-                    f"case.")
+            text = ("With a reward of -1 per step, a value V means T = log(1 + (1 - gamma) V) "
+                    "/ log(gamma) steps to the goal: q_low bounds the steps from above, q_high "
+                    "from below, and their gap is the spread between the worst and the best "
+                    "case.")
             if not np.all(np.isfinite(c.reach_steps[~a.terminal])):
                 text += (f" Where the abstraction cannot certify reaching the goal, q_low = "
                          f"-1/(1 - gamma) = {_fmt(-1 / (1 - c.gamma))}, the value of never "

@@ -150,6 +150,8 @@ class Model:
             box. ``None`` (default) means "as bad as anything": the lowest reward forever,
             min g / (1 - gamma), fixed once gamma is known.
         name: used in reports and saved files.
+        state_names, input_names: axis labels for plots and reports, units included
+            (e.g. "position [m]"); by default the symbols' names.
 
     Raises:
         TypeError: an argument is the wrong kind of object: x or u not ``casadi.SX``,
@@ -166,7 +168,8 @@ class Model:
                  input_bounds: Sequence, reward: object = -1.0, goal: Sequence | None = None,
                  avoid: Sequence[Sequence] = (), dt: float | None = None, substeps: int = 4,
                  name: str = "model", outside_value: float | None = None,
-                 avoid_value: float | None = None) -> None:
+                 avoid_value: float | None = None, state_names: Sequence[str] | None = None,
+                 input_names: Sequence[str] | None = None) -> None:
         if not isinstance(name, str) or not name:
             raise TypeError(f"name must be a non-empty string, got {name!r}")
         self.name = name
@@ -177,6 +180,8 @@ class Model:
         if shared:
             raise ValueError(f"x and u share symbols: {', '.join(shared)}")
         self.n, self.m = x.numel(), u.numel()
+        self.state_names = _names(state_names, x, "state_names")
+        self.input_names = _names(input_names, u, "input_names")
         self.state_bounds = _box(state_bounds, self.n, "state_bounds")
         self.input_bounds = _box(input_bounds, self.m, "input_bounds", strict=False)
         if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) \
@@ -213,10 +218,7 @@ class Model:
         check_supported(self.dynamics_function, "dynamics")
         check_supported(self.reward_function, "reward")
         z = ca.vertcat(x, u)
-        self._z_dynamics = ca.Function("fz", [z], [self.next_state])
         self._z_reward = ca.Function("gz", [z], [self.reward])
-        self._z_jacobian = ca.Function("Jz", [z], [ca.jacobian(self.next_state, z)])
-        self._z_reward_gradient = ca.Function("dgz", [z], [ca.jacobian(self.reward, z)])
 
     def __repr__(self) -> str:
         kind = f"continuous, dt={self.dt}, {self.substeps} RK4 substeps" if self.dt else "discrete"
@@ -268,34 +270,26 @@ class Model:
 
     # ------------------------------------------------------- verified inclusion
     @cached_property
-    def interval_dynamics(self) -> IntervalFunction:
-        """Interval evaluation of f over boxes of z = (x, u)."""
-        return IntervalFunction(self._z_dynamics, "dynamics")
-
-    @cached_property
-    def interval_jacobian(self) -> IntervalFunction:
-        """Interval evaluation of df/dz, (n, n + m), over boxes of z."""
-        return IntervalFunction(self._z_jacobian, "dynamics Jacobian")
-
-    @cached_property
-    def interval_reward(self) -> IntervalFunction:
-        return IntervalFunction(self._z_reward, "reward")
-
-    @cached_property
     def reward_floor(self) -> float:
         """A lower bound of g over the whole state box x input box (one interval evaluation).
 
         It fixes the default value of leaving and of avoid boxes, min g / (1 - gamma), as a
         property of the model alone, the same for every grid and method.
         """
-        boxes = [(np.array(lo), np.array(hi)) for lo, hi in
-                 zip(np.concatenate([self.state_bounds[0], self.input_bounds[0]]),
-                     np.concatenate([self.state_bounds[1], self.input_bounds[1]]))]
-        return float(self.interval_reward(boxes)[0].lo)
+        lo = np.concatenate([self.state_bounds[0], self.input_bounds[0]])
+        hi = np.concatenate([self.state_bounds[1], self.input_bounds[1]])
+        bound = IntervalFunction(self._z_reward, "reward")(list(zip(lo, hi)))[0]
+        return float(bound.lo)
 
-    @cached_property
-    def interval_reward_gradient(self) -> IntervalFunction:
-        return IntervalFunction(self._z_reward_gradient, "reward gradient")
+
+def _names(names: Sequence[str] | None, symbols: ca.SX, what: str) -> tuple[str, ...]:
+    """Labels, one per symbol: given, or the symbols' own names."""
+    if names is None:
+        return tuple(str(symbols[k]) for k in range(symbols.numel()))
+    if isinstance(names, str) or len(names) != symbols.numel() or \
+            not all(isinstance(n, str) and n for n in names):
+        raise ValueError(f"{what} must be {symbols.numel()} non-empty strings, got {names!r}")
+    return tuple(names)
 
 
 def _optional_value(v: object, what: str) -> float | None:

@@ -31,8 +31,8 @@ _UNREACHED = "#d9d9d9"
 
 
 def state_labels(model: Model) -> list[str]:
-    """Axis names: the state symbols' own names, or x1, x2, ... for CasADi's automatic ones."""
-    names = [str(model.x[k]) for k in range(model.n)]
+    """Axis names: the model's state names, or x1, x2, ... for CasADi's automatic ones."""
+    names = list(model.state_names)
     auto = all(re.fullmatch(r".+_\d+", s) for s in names) and len({s.rsplit("_", 1)[0]
                                                                    for s in names}) == 1
     return [f"x{k + 1}" for k in range(model.n)] if auto else names
@@ -129,7 +129,7 @@ def plot_policy(abst: Abstraction, policy: np.ndarray, path: str | os.PathLike,
     bar = fig.colorbar(im, ax=ax, ticks=np.arange(abst.n_inputs))
     labels = _input_labels(abst)
     bar.ax.set_yticklabels(labels if abst.n_inputs <= 24 else [""] * abst.n_inputs)
-    bar.set_label("input applied")
+    bar.set_label("input applied: " + ", ".join(abst.model.input_names))
     _frame(ax, abst.model)
     ax.set_title(title + where)
     if abst.model.goal is not None or abst.model.avoid:

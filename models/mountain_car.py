@@ -40,4 +40,6 @@ def build(goal_position: float = 0.6, force: float = 0.001, gravity: float = 0.0
                  input_bounds=([-1.0], [1.0]),
                  reward=-1.0,
                  goal=([goal_position, -1.0], [1.0, 1.0]),
-                 name="mountain_car")
+                 name="mountain_car",
+                 state_names=("position", "velocity (per step)"),
+                 input_names=("force",))

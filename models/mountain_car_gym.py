@@ -64,4 +64,6 @@ def build(goal_velocity: float = 0.0) -> Model:
                  input_bounds=([-1.0], [1.0]),
                  reward=-1.0,
                  goal=([GOAL_POSITION, goal_velocity], [MAX_POSITION, MAX_SPEED]),
-                 name="mountain_car_gym")
+                 name="mountain_car_gym",
+                 state_names=("position", "velocity (per step)"),
+                 input_names=("force",))

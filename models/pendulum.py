@@ -49,4 +49,6 @@ def build(dt: float = 0.05, substeps: int = 4, gravity: float = 9.81, length: fl
                  input_bounds=([-max_torque], [max_torque]),
                  reward=-(theta ** 2 + 0.1 * omega ** 2 + 0.01 * u ** 2),
                  goal=([-goal_radius, -goal_radius], [goal_radius, goal_radius]),
-                 dt=dt, substeps=substeps, name="pendulum")
+                 dt=dt, substeps=substeps, name="pendulum",
+                 state_names=("angle [rad]", "angular velocity [rad/s]"),
+                 input_names=("torque [N m]",))

@@ -63,4 +63,6 @@ def build(dt: float = 0.3, substeps: int = 10) -> Model:
     return Model(x, u, rhs, state_bounds=STATE_BOUNDS, input_bounds=INPUT_BOUNDS,
                  reward=-1.0, goal=_planar_box(TARGET),
                  avoid=[_planar_box(h) for h in OBSTACLES],
-                 dt=dt, substeps=substeps, name="scots_vehicle")
+                 dt=dt, substeps=substeps, name="scots_vehicle",
+                 state_names=("x [m]", "y [m]", "heading [rad]"),
+                 input_names=("speed [m/s]", "steering [rad]"))

@@ -55,4 +55,6 @@ def build(dt: float = 0.3, substeps: int = 4, lf: float = 0.5, lr: float = 0.5,
                  reward=-1.0,
                  goal=([gx_lo, gy_lo, -math.pi], [gx_hi, gy_hi, math.pi]),
                  avoid=[([ox_lo, oy_lo, -math.pi], [ox_hi, oy_hi, math.pi])],
-                 dt=dt, substeps=substeps, name="unicycle")
+                 dt=dt, substeps=substeps, name="unicycle",
+                 state_names=("x [m]", "y [m]", "heading [rad]"),
+                 input_names=("speed [m/s]", "steering [rad]"))

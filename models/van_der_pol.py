@@ -37,4 +37,6 @@ def build(tau: float = 0.01, zeta: float = 2.0, goal_radius: float = 0.1) -> Mod
                  input_bounds=([-1.0], [1.0]),
                  reward=-(pos ** 2 + vel ** 2),
                  goal=([-goal_radius, -goal_radius], [goal_radius, goal_radius]),
-                 name="van_der_pol")
+                 name="van_der_pol",
+                 state_names=("x", "v"),
+                 input_names=("u",))
