@@ -98,11 +98,7 @@ class Grid:
 
     def cell_bounds(self, S: object) -> tuple[np.ndarray, np.ndarray]:
         """Closed boxes (lo, hi) of cells: shape (dim,) for an int, (N, dim) for an array."""
-        s = np.asarray(S)
-        if s.dtype.kind not in "iu":
-            raise TypeError(f"cell ids must be integers, got {s.dtype}")
-        if np.any((s < 0) | (s >= self.size)):
-            raise IndexError(f"cell ids must lie in [0, {self.size}), got {S!r}")
+        s = _ids(S, self.size, "cell")
         idx = np.unravel_index(s.reshape(-1), self.shape)
         lo = np.stack([e[i] for e, i in zip(self.edges, idx)], axis=-1)
         hi = np.stack([e[i + 1] for e, i in zip(self.edges, idx)], axis=-1)
@@ -179,12 +175,18 @@ class InputSet:
 
     def bounds(self, A: object) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) of input cells; lo == hi for input values."""
-        a = np.asarray(A)
-        if a.dtype.kind not in "iu":
-            raise TypeError(f"input ids must be integers, got {a.dtype}")
-        if np.any((a < 0) | (a >= self.size)):
-            raise IndexError(f"input ids must lie in [0, {self.size}), got {A!r}")
+        a = _ids(A, self.size, "input")
         return self.lo[a], self.hi[a]
+
+
+def _ids(ids: object, size: int, what: str) -> np.ndarray:
+    """Integer ids in [0, size), as an array; TypeError or IndexError naming what is wrong."""
+    arr = np.asarray(ids)
+    if arr.dtype.kind not in "iu":
+        raise TypeError(f"{what} ids must be integers, got {arr.dtype}")
+    if np.any((arr < 0) | (arr >= size)):
+        raise IndexError(f"{what} ids must lie in [0, {size}), got {ids!r}")
+    return arr
 
 
 def box_meets(lo: np.ndarray, hi: np.ndarray, box: Sequence[np.ndarray]) -> np.ndarray:
