@@ -147,7 +147,7 @@ class Backup:
     def residuals(self, q_low: np.ndarray, q_high: np.ndarray) -> tuple[float, float]:
         """max |q - T q| of each table: the distance to its fixed point is at most this/(1-gamma)."""
         nl, nh = self.sweep(q_low, q_high)
-        return _max_gap(nl, q_low), _max_gap(nh, q_high)
+        return max_change(nl, q_low), max_change(nh, q_high)
 
 
 def _row_max(q: np.ndarray) -> np.ndarray:
@@ -158,7 +158,7 @@ def _row_max(q: np.ndarray) -> np.ndarray:
     return out
 
 
-def _max_gap(a: np.ndarray, b: np.ndarray) -> float:
+def max_change(a: np.ndarray, b: np.ndarray) -> float:
     """Largest |a - b|, rounded up; equal infinities count as 0."""
     with np.errstate(invalid="ignore"):
         d = np.abs(a - b)

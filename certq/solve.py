@@ -25,8 +25,7 @@ from typing import Callable
 import numpy as np
 
 from certq.abstraction import Abstraction
-from certq.bellman import Backup, check_gamma
-from certq.interval import up
+from certq.bellman import Backup, check_gamma, max_change
 from certq.solution import Solution
 
 Progress = Callable[[int, int], None]
@@ -101,14 +100,6 @@ def _count(value: object, name: str, least: int) -> int:
     return int(value)
 
 
-def _change(a: np.ndarray, b: np.ndarray) -> float:
-    """max |a - b| rounded up; equal infinities count as 0."""
-    with np.errstate(invalid="ignore"):
-        d = np.abs(a - b)
-    d[a == b] = 0.0
-    return float(up(np.max(d))) if d.size else 0.0
-
-
 def _value_iteration(backup: Backup, init: float, tol: float, limit: int,
                      progress: Progress | None) -> Solution:
     """Sweeps from the initial tables until one changes neither table by more than tol, or
@@ -118,7 +109,7 @@ def _value_iteration(backup: Backup, init: float, tol: float, limit: int,
     k = 0
     while True:
         n_low, n_high = backup.sweep(q_low, q_high)
-        changes[:, k] = _change(n_low, q_low), _change(n_high, q_high)
+        changes[:, k] = max_change(n_low, q_low), max_change(n_high, q_high)
         if changes[:, k].max() <= tol or k == limit:
             break
         q_low, q_high = n_low, n_high
@@ -246,5 +237,5 @@ def _solve_game(backup: Backup, cost: float, init: float, progress: Progress | N
         progress(1, 1)
     longest = int(max(low_cells.max(), high_cells.max(), 0))
     return Solution(abst, gamma, q_low, q_high, "game", longest,
-                    _change(n_low, q_low), _change(n_high, q_high), init,
+                    max_change(n_low, q_low), max_change(n_high, q_high), init,
                     {"steps_low": low_cells, "steps_high": high_cells})
