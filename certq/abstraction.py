@@ -166,6 +166,13 @@ class Abstraction:
                 f"transitions={self.n_transitions}, {self.nbytes / 2**20:.1f} MiB)")
 
 
+def concat_ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """The index ranges [starts[i], starts[i] + counts[i]) concatenated: the entries of a set
+    of CSR rows, in one array operation."""
+    first = np.cumsum(counts) - counts
+    return np.repeat(starts - first, counts) + np.arange(int(np.sum(counts)))
+
+
 # ---------------------------------------------------------------------------- building
 def _axes(model: Model) -> list[ca.SX]:
     return [model.x[k] for k in range(model.n)] + [model.u]

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from certq.abstraction import Abstraction
+from certq.abstraction import Abstraction, concat_ranges
 from certq.interval import down, up
 
 
@@ -139,7 +139,7 @@ class Backup:
         if has.any():
             lo_h, n_h = lo[has], n[has]
             seg = np.cumsum(n_h) - n_h
-            succ = abst.indices[np.repeat(lo_h - seg, n_h) + np.arange(int(seg[-1] + n_h[-1]))]
+            succ = abst.indices[concat_ranges(lo_h, n_h)]
             low[has] = self._bellman_low(np.minimum.reduceat(v_low[succ], seg), pairs[has])
             high[has] = self._bellman_high(np.maximum.reduceat(v_high[succ], seg), pairs[has])
         return self._combine(low, high, pairs)

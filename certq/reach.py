@@ -27,13 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from certq.abstraction import Abstraction
-
-
-def _segments(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """Concatenated index ranges [starts[i], starts[i] + counts[i])."""
-    seg = np.cumsum(counts) - counts
-    return np.repeat(starts - seg, counts) + np.arange(int(counts.sum()))
+from certq.abstraction import Abstraction, concat_ranges
 
 
 def reach_steps(abst: Abstraction, policy: np.ndarray) -> np.ndarray:
@@ -51,7 +45,7 @@ def reach_steps(abst: Abstraction, policy: np.ndarray) -> np.ndarray:
     pairs = np.arange(n, dtype=np.int64) * abst.n_inputs + policy
     start = abst.indptr[pairs].astype(np.int64)
     count = abst.indptr[pairs + 1].astype(np.int64) - start
-    succ = abst.indices[_segments(start, count)].astype(np.int64)
+    succ = abst.indices[concat_ranges(start, count)].astype(np.int64)
     owner = np.repeat(np.arange(n, dtype=np.int64), count)
     real = succ < n
     blocked_entry = (succ == n) | (real & abst.avoid_meets[np.minimum(succ, n - 1)])
@@ -74,7 +68,7 @@ def reach_steps(abst: Abstraction, policy: np.ndarray) -> np.ndarray:
     t = 0
     while True:
         if frontier.size:
-            hit = waiter[_segments(ptr[frontier], ptr[frontier + 1] - ptr[frontier])]
+            hit = waiter[concat_ranges(ptr[frontier], ptr[frontier + 1] - ptr[frontier])]
             pending -= np.bincount(hit, minlength=n)
         t += 1
         ready = np.flatnonzero(solvable & (pending == 0) & np.isinf(steps))

@@ -24,7 +24,7 @@ from typing import Callable
 
 import numpy as np
 
-from certq.abstraction import Abstraction
+from certq.abstraction import Abstraction, concat_ranges
 from certq.bellman import Backup, check_gamma, max_change
 from certq.solution import Solution
 
@@ -168,10 +168,18 @@ class _Predecessors:
 
     def of(self, nodes: np.ndarray) -> np.ndarray:
         """Predecessor pairs of a set of nodes, concatenated (with repeats)."""
-        lo, hi = self.ptr[nodes], self.ptr[nodes + 1]
-        n = hi - lo
-        seg = np.cumsum(n) - n
-        return self.pairs[np.repeat(lo - seg, n) + np.arange(int(n.sum()))]
+        lo = self.ptr[nodes]
+        return self.pairs[concat_ranges(lo, self.ptr[nodes + 1] - lo)]
+
+
+def _resolve(pairs: np.ndarray, t: int, n_in: int, steps: np.ndarray,
+             cell_steps: np.ndarray) -> np.ndarray:
+    """Mark pairs resolved at step t; their cells not resolved before form the next frontier."""
+    steps[pairs] = t
+    cells = pairs // n_in
+    frontier = np.unique(cells[cell_steps[cells] < 0])
+    cell_steps[frontier] = t
+    return frontier
 
 
 def _worst_case(abst: Abstraction, pred: _Predecessors) -> tuple[np.ndarray, np.ndarray]:
@@ -192,10 +200,7 @@ def _worst_case(abst: Abstraction, pred: _Predecessors) -> tuple[np.ndarray, np.
         np.subtract.at(pending, preds, 1)
         pairs = preds[pending[preds] == 0]  # with repeats: assignments below are idempotent
         t += 1
-        steps[pairs] = t
-        cells = pairs // n_in
-        frontier = np.unique(cells[cell_steps[cells] < 0])
-        cell_steps[frontier] = t
+        frontier = _resolve(pairs, t, n_in, steps, cell_steps)
     return steps, cell_steps
 
 
@@ -213,10 +218,7 @@ def _best_case(abst: Abstraction, pred: _Predecessors) -> tuple[np.ndarray, np.n
         preds = pred.of(frontier)
         pairs = preds[solvable[preds] & (steps[preds] < 0)]
         t += 1
-        steps[pairs] = t
-        cells = pairs // n_in
-        frontier = np.unique(cells[cell_steps[cells] < 0])
-        cell_steps[frontier] = t
+        frontier = _resolve(pairs, t, n_in, steps, cell_steps)
     return steps, cell_steps
 
 
