@@ -11,12 +11,15 @@ one selection, so an undecided condition costs the hull of the two branches and 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Callable, Sequence
 
 import casadi as ca
 import numpy as np
 
+from certq import compiled
 from certq import interval as iv
+from certq.tape import SELECT, Node, Tape
 
 Pair = iv.Pair
 
@@ -80,15 +83,6 @@ def check_supported(fn: ca.Function, what: str) -> None:
                 f"({', '.join(sorted(op_name(o) for o in SUPPORTED_OPS - _STRUCTURAL))})")
 
 
-@dataclass(frozen=True)
-class _Instruction:
-    op: int
-    inputs: tuple[int, ...]
-    outputs: tuple[int, ...]
-    constant: float
-    fused: tuple[int, int] | None  # for an ADD of an if_else pair: the two if_else_zero steps
-
-
 @dataclass
 class Bound:
     """Interval bounds of one scalar output, with where it may jump or be undefined.
@@ -103,6 +97,11 @@ class Bound:
     undefined: np.ndarray
 
 
+Value = tuple  # (lo, hi, jump, undefined) of one node
+BACKENDS = ("auto", "numpy", "c")
+_NO = np.zeros((), bool)
+
+
 class IntervalFunction:
     """Interval evaluation of an SX function with one output, over broadcasting boxes.
 
@@ -111,107 +110,105 @@ class IntervalFunction:
     one array per axis, shaped (K_0, 1, ...), (1, K_1, ...), ..., and every node of the tape is
     then computed over the axes it depends on only. Returns one :class:`Bound` per nonzero of
     the output; ``positions`` holds their (row, column).
+
+    ``backend`` chooses the evaluator: ``"numpy"``, ``"c"`` (the tape compiled to C by
+    :mod:`certq.compiled`; an error if no C compiler is available) or ``"auto"``, C for calls
+    with at least :data:`certq.compiled.MIN_POINTS` boxes when a compiler is available.
+    Both apply the same outward-rounded rules.
     """
 
-    def __init__(self, fn: ca.Function, what: str = "the function") -> None:
+    def __init__(self, fn: ca.Function, what: str = "the function", backend: str = "auto") -> None:
         fn = _as_sx_function(fn)
         if fn.n_out() != 1:
             raise ValueError(f"{what}: expected a function with one output, got {fn.n_out()}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
         check_supported(fn, what)
         self.function = fn
-        self._program = self._compile(fn)
-        self._fused_halves = {h for ins_ in self._program if ins_.fused for h in ins_.fused}
-        self._n_work = fn.sz_w()
-        self._offsets = np.cumsum([0] + [fn.nnz_in(i) for i in range(fn.n_in())])
+        self.backend = backend
+        self.tape = Tape(fn)
         rows, cols = fn.sparsity_out(0).get_triplet()
         self.positions = list(zip(rows, cols))
-        self.n_inputs = int(self._offsets[-1])
+        self.n_inputs = self.tape.n_inputs
+        self.constants = self._fold_constants()
+        self._last_use = self.tape.last_use()
+        self._kernels: dict = {}
 
-    @staticmethod
-    def _compile(fn: ca.Function) -> list[_Instruction]:
-        """Read the tape once; find the ADDs that join the two halves of an if_else, and the
-        exact ones sign(x**2 + c) (c > 0) that :func:`differentiable_form` multiplies its
-        constants by: they are constants 1, not arrays over the axis of x."""
-        raw = [(fn.instruction_id(k), tuple(fn.instruction_input(k)),
-                tuple(fn.instruction_output(k))) for k in range(fn.n_instructions())]
-        # Track which instruction last wrote each work slot to find if_else pairs.
-        writer: dict[int, int] = {}
-        source: list[tuple[int, ...]] = []  # for each instruction, the writers of its inputs
-        for k, (op, ins, outs) in enumerate(raw):
-            if op in (ca.OP_INPUT, ca.OP_CONST):
-                source.append(())
-            else:
-                source.append(tuple(writer.get(i, -1) for i in ins))
-            if op != ca.OP_OUTPUT:
-                writer[outs[0]] = k
-        const = [fn.instruction_constant(k) if op == ca.OP_CONST else 0.0
-                 for k, (op, _, _) in enumerate(raw)]
-        program = []
-        for k, (op, ins, outs) in enumerate(raw):
-            fused = None
-            if op == ca.OP_ADD:
-                w1, w2 = source[k]
-                fused = _if_else_pair(raw, source, w1, w2) or _if_else_pair(raw, source, w2, w1)
-            if op == ca.OP_SIGN and _is_exact_one(raw, source, const, source[k][0]):
-                op, const[k] = ca.OP_CONST, 1.0
-            program.append(_Instruction(op, ins, outs, const[k], fused))
-        return program
+    def _fold_constants(self) -> dict[int, Value]:
+        """The values of the live nodes that depend on no input, computed once."""
+        values: dict[int, Value] = {}
+        for k, node in enumerate(self.tape.nodes):
+            if self.tape.constant[k] and self.tape.live[k]:
+                values[k] = _apply(node, [values[a] for a in node.args])
+        return values
 
     def __call__(self, inputs: Sequence[Pair]) -> list[Bound]:
         if len(inputs) != self.n_inputs:
             raise ValueError(f"expected {self.n_inputs} input intervals, got {len(inputs)}")
         args = [(np.asarray(lo, float), np.asarray(hi, float)) for lo, hi in inputs]
-        no = np.zeros((), bool)
-        work: list[tuple | None] = [None] * self._n_work
-        keep: dict[int, tuple] = {}  # the (c, a) operands of if_else_zero halves of a pair
-        out: list[Bound | None] = [None] * len(self.positions)
-        for k, ins_ in enumerate(self._program):
-            op, a, r = ins_.op, ins_.inputs, ins_.outputs
-            if op == ca.OP_CONST:
-                c = np.float64(ins_.constant)
-                work[r[0]] = (c, c, no, no)
-            elif op == ca.OP_INPUT:
-                lo, hi = args[self._offsets[a[0]] + a[1]]
-                work[r[0]] = (lo, hi, no, no)
-            elif op == ca.OP_OUTPUT:
-                lo, hi, jump, undefined = work[a[0]]
-                bad = np.isnan(lo) | np.isnan(hi)
-                if bad.any():  # an undefined point met somewhere: the bound is the whole line
-                    lo, hi = np.where(bad, -np.inf, lo), np.where(bad, np.inf, hi)
-                    undefined = undefined | bad
-                out[r[1]] = Bound(lo, hi, jump, undefined)
-            elif op == ca.OP_ASSIGN:
-                work[r[0]] = work[a[0]]
-            elif ins_.fused is not None:
-                (c, x), (_, y) = keep[ins_.fused[0]], keep[ins_.fused[1]]
-                flags = _branch_flags(c, x, y)
-                lo, hi = iv.select(c[:2], x[:2], y[:2], flags)
-                work[r[0]] = (lo, hi, flags.jump, flags.undefined)
-            elif op == ca.OP_IF_ELSE_ZERO:
-                c, x = work[a[0]], work[a[1]]
-                if k in self._fused_halves:
-                    keep[k] = (c, x)
-                flags = _branch_flags(c, x, (0.0, 0.0, no, no))
-                lo, hi = iv.if_else_zero(c[:2], x[:2], flags)
-                work[r[0]] = (lo, hi, flags.jump, flags.undefined)
-            else:
-                operands = [work[i] for i in a]
-                flags = iv.Flags(operands[0][2], operands[0][3])
-                for o in operands[1:]:
-                    flags.jump = flags.jump | o[2]
-                    flags.undefined = flags.undefined | o[3]
-                pairs = [(o[0], o[1]) for o in operands]
-                if op in _UNARY:
-                    lo, hi = _UNARY[op](pairs[0])
-                elif op in _UNARY_FLAGGED:
-                    lo, hi = _UNARY_FLAGGED[op](pairs[0], flags)
-                elif op in _BINARY:
-                    lo, hi = _BINARY[op](pairs[0], pairs[1])
-                else:
-                    lo, hi = _BINARY_FLAGGED[op](pairs[0], pairs[1], flags)
-                work[r[0]] = (lo, hi, flags.jump, flags.undefined)
-        zero = np.zeros(())
-        return [b if b is not None else Bound(zero, zero, no, no) for b in out]
+        if self.backend != "numpy":
+            out = compiled.evaluate(self, args, required=self.backend == "c")
+            if out is not None:
+                return [Bound(*v) for v in out]
+        return [Bound(*output_value(v)) for v in self._evaluate_numpy(args)]
+
+    def _evaluate_numpy(self, args: list[Pair]) -> list[Value]:
+        """The output nodes' values, node by node, each operand freed after its last use."""
+        tape, last = self.tape, self._last_use
+        values: dict[int, Value] = dict(self.constants)
+        for k, node in enumerate(tape.nodes):
+            if not tape.live[k] or k in values:
+                continue
+            if node.op == ca.OP_INPUT:
+                values[k] = (*args[node.input], _NO, _NO)
+                continue
+            values[k] = _apply(node, [values[a] for a in node.args])
+            for a in node.args:
+                if last[a] == k and a not in self.constants:
+                    values.pop(a, None)
+        return [values[k] for k in tape.outputs]
+
+
+def output_value(v: Value) -> Value:
+    """An output's value: an undefined point met somewhere makes the bound the whole line."""
+    lo, hi, jump, undefined = v
+    bad = np.isnan(lo) | np.isnan(hi)
+    if bad.any():
+        lo, hi = np.where(bad, -np.inf, lo), np.where(bad, np.inf, hi)
+        undefined = undefined | bad
+    return lo, hi, jump, undefined
+
+
+def _apply(node: Node, operands: list[Value]) -> Value:
+    """One node's rule on its operands' values (not for inputs)."""
+    op = node.op
+    if op == ca.OP_CONST:
+        c = np.float64(node.value)
+        return c, c, _NO, _NO
+    if op == SELECT:
+        c, x, y = operands
+        flags = _branch_flags(c, x, y)
+        lo, hi = iv.select(c[:2], x[:2], y[:2], flags)
+        return lo, hi, flags.jump, flags.undefined
+    if op == ca.OP_IF_ELSE_ZERO:
+        c, x = operands
+        flags = _branch_flags(c, x, (0.0, 0.0, _NO, _NO))
+        lo, hi = iv.if_else_zero(c[:2], x[:2], flags)
+        return lo, hi, flags.jump, flags.undefined
+    flags = iv.Flags(operands[0][2], operands[0][3])
+    for o in operands[1:]:
+        flags.jump = flags.jump | o[2]
+        flags.undefined = flags.undefined | o[3]
+    pairs = [(o[0], o[1]) for o in operands]
+    if op in _UNARY:
+        lo, hi = _UNARY[op](pairs[0])
+    elif op in _UNARY_FLAGGED:
+        lo, hi = _UNARY_FLAGGED[op](pairs[0], flags)
+    elif op in _BINARY:
+        lo, hi = _BINARY[op](pairs[0], pairs[1])
+    else:
+        lo, hi = _BINARY_FLAGGED[op](pairs[0], pairs[1], flags)
+    return lo, hi, flags.jump, flags.undefined
 
 
 def _branch_flags(c: tuple, a: tuple, b: tuple) -> iv.Flags:
@@ -223,32 +220,6 @@ def _branch_flags(c: tuple, a: tuple, b: tuple) -> iv.Flags:
     """
     may_a, may_b = ~iv.zero(c[:2]), ~iv.nonzero(c[:2])
     return iv.Flags(c[2] | (a[2] & may_a) | (b[2] & may_b), c[3] | (a[3] & may_a) | (b[3] & may_b))
-
-
-def _is_exact_one(raw, source, const: list[float], k: int) -> bool:
-    """Whether instruction k is sq(input) + c with a constant c > 0: its sign is 1 everywhere."""
-    if k < 0 or raw[k][0] != ca.OP_ADD:
-        return False
-    for sq, c in (source[k], source[k][::-1]):
-        if min(sq, c) >= 0 and raw[sq][0] == ca.OP_SQ and raw[c][0] == ca.OP_CONST and \
-                const[c] > 0 and source[sq][0] >= 0 and raw[source[sq][0]][0] == ca.OP_INPUT:
-            return True
-    return False
-
-
-def _if_else_pair(raw, source, first: int, second: int) -> tuple[int, int] | None:
-    """(first, second) when they are if_else_zero(c, a) and if_else_zero(not c, b)."""
-    if first < 0 or second < 0:
-        return None
-    if raw[first][0] != ca.OP_IF_ELSE_ZERO or raw[second][0] != ca.OP_IF_ELSE_ZERO:
-        return None
-    cond_first = source[first][0]
-    cond_second = source[second][0]
-    if cond_second < 0 or raw[cond_second][0] != ca.OP_NOT:
-        return None
-    if source[cond_second][0] != cond_first:
-        return None
-    return first, second
 
 
 # Operations whose result may jump, and those defined only on part of the real line.
@@ -314,7 +285,7 @@ def bound_on_grid(expr: ca.SX, axes: Sequence[ca.SX], boxes: Sequence[Pair],
     """
     grid_shape = tuple(int(np.shape(b[0])[0]) for b in boxes)
     nd = len(axes)
-    fn = IntervalFunction(ca.Function("grid", [ca.vertcat(*axes)], [ca.vec(expr)]), what)
+    fn = _grid_function(ca.Function("grid", [ca.vertcat(*axes)], [ca.vec(expr)]).serialize(), what)
     inputs = []
     for k, (lo, hi) in enumerate(boxes):
         shape = tuple(grid_shape[k] if i == k else 1 for i in range(nd))
@@ -326,6 +297,14 @@ def bound_on_grid(expr: ca.SX, axes: Sequence[ca.SX], boxes: Sequence[Pair],
         key = (flat % rows, flat // rows)
         out.lo[key], out.hi[key], out.jump[key], out.undefined[key] = b.lo, b.hi, b.jump, b.undefined
     return out
+
+
+@lru_cache(maxsize=64)
+def _grid_function(serialized: str, what: str) -> IntervalFunction:
+    """The IntervalFunction of a serialised tape, read (and compiled) once per process: an
+    abstraction bounds the same expressions slab after slab."""
+    return IntervalFunction(ca.Function.deserialize(serialized), what)
+
 
 def _select_min(a: ca.SX, b: ca.SX) -> ca.SX:
     return ca.if_else(a <= b, a, b)

@@ -27,6 +27,7 @@ _MAX = np.finfo(float).max
 _PI_HI = np.nextafter(np.pi, INF)
 _HALF_PI_HI = np.nextafter(np.pi / 2, INF)
 _BIG_ANGLE = 1.0e6  # beyond this, trigonometric range reduction is not attempted
+SLACK = 1e-9  # periods of slack in _holds_point
 
 
 @dataclass
@@ -350,10 +351,9 @@ def _holds_point(lo: Array, hi: Array, phase: float, period: float) -> Array:
     For |lo|, |hi| <= _BIG_ANGLE the rounding in t (and in the float phase and period) stays
     below 1e-10 periods, so the slack of 1e-9 periods never misses a real extremum or pole.
     """
-    slack = 1e-9
     t_lo = (lo - phase) / period
     t_hi = (hi - phase) / period
-    return np.floor(t_hi + slack) >= np.ceil(t_lo - slack)
+    return np.floor(t_hi + SLACK) >= np.ceil(t_lo - SLACK)
 
 
 def _periodic(fn, a: Pair, max_phase: float, min_phase: float) -> Pair:

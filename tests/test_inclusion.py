@@ -20,7 +20,8 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from certq.inclusion import (SUPPORTED_OPS, IntervalFunction, UnsupportedOperation,
+from certq import compiled
+from certq.inclusion import (SUPPORTED_OPS, Bound, IntervalFunction, UnsupportedOperation,
                              bound_on_grid, check_supported, differentiable_form,
                              may_be_undefined, may_jump, op_name, tape_ops)
 
@@ -279,12 +280,15 @@ OPS: dict[str, Op] = {o.name: o for o in [
 ]}
 
 
-def _function(op: Op) -> IntervalFunction:
+def _function(op: Op, backend: str) -> IntervalFunction:
     syms = [ca.SX.sym(f"v{i}") for i in range(op.arity)]
-    return IntervalFunction(ca.Function("f", syms, [op.build(*syms)]), op.name)
+    return IntervalFunction(ca.Function("f", syms, [op.build(*syms)]), op.name, backend)
 
 
-_FUNCTIONS = {name: _function(op) for name, op in OPS.items()}
+# Both evaluators are checked against the same exact values; "c" is the tape compiled to C.
+BACKENDS = ["numpy", pytest.param("c", marks=pytest.mark.skipif(
+    not compiled.available(), reason="no C compiler for compiled tapes"))]
+_FUNCTIONS = {(b, name): _function(op, b) for name, op in OPS.items() for b in ("numpy", "c")}
 
 
 # ------------------------------------------------------------------- boxes and points
@@ -379,10 +383,11 @@ def _mp(v: float) -> mp.mpf:
     return mp.mpf(v)
 
 
-def check_box(op: Op, box_list: list[Box], rng: np.random.Generator) -> None:
+def check_box(op: Op, box_list: list[Box], rng: np.random.Generator,
+              backend: str = "numpy") -> None:
     """Evaluate op over the boxes; check enclosure, undefined and jump against exact values."""
     args = [(np.float64(lo), np.float64(hi)) for lo, hi in box_list]
-    (b,) = _FUNCTIONS[op.name](args)
+    (b,) = _FUNCTIONS[(backend, op.name)](args)
     lo, hi, jump, undefined = float(b.lo), float(b.hi), bool(b.jump), bool(b.undefined)
     where = f"{op.name} on {box_list}: [{lo!r}, {hi!r}] jump={jump} undefined={undefined}"
     pts = combos([box_points(bx, rng) for bx in box_list], rng, 3 * op.arity)
@@ -408,25 +413,27 @@ def _draw_boxes(data, op: Op) -> list[Box]:
     return out
 
 
-def _run_op(name: str, data) -> None:
+def _run_op(name: str, data, backend: str) -> None:
     op = OPS[name]
     rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
-    check_box(op, _draw_boxes(data, op), rng)
+    check_box(op, _draw_boxes(data, op), rng, backend)
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("name", sorted(OPS))
 @sweep(FAST)
 @given(data=st.data())
-def test_operation_sound(name: str, data) -> None:
-    _run_op(name, data)
+def test_operation_sound(name: str, backend: str, data) -> None:
+    _run_op(name, data, backend)
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("name", sorted(OPS))
 @sweep(SLOW)
 @given(data=st.data())
-def test_operation_sound_slow(name: str, data) -> None:
-    _run_op(name, data)
+def test_operation_sound_slow(name: str, backend: str, data) -> None:
+    _run_op(name, data, backend)
 
 
 # Boxes at known rounding and domain edges, checked on every run.
@@ -470,9 +477,10 @@ _EDGE = [
 ]
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("name, box_list", _EDGE)
-def test_edge_box(name: str, box_list: list[Box]) -> None:
-    check_box(OPS[name], box_list, np.random.default_rng(0))
+def test_edge_box(name: str, box_list: list[Box], backend: str) -> None:
+    check_box(OPS[name], box_list, np.random.default_rng(0), backend)
 
 
 def test_table_covers_every_supported_operation() -> None:
@@ -486,9 +494,10 @@ def test_tape_holds_the_operation(name: str) -> None:
     assert op.opcode in tape_ops(op.build(*ca.vertsplit(syms)), syms), op_name(op.opcode)
 
 
-def test_if_else_is_one_selection() -> None:
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_if_else_is_one_selection(backend: str) -> None:
     """An undecided if_else costs the hull of its branches, not the sum of both halves."""
-    (b,) = _FUNCTIONS["if_else"]([(0.0, 1.0), (0.0, 1.0), (10.0, 11.0)])
+    (b,) = _FUNCTIONS[(backend, "if_else")]([(0.0, 1.0), (0.0, 1.0), (10.0, 11.0)])
     assert b.lo <= 0.0 and 11.0 <= b.hi < 11.5 and b.jump
 
 
@@ -498,7 +507,7 @@ def test_exact_results() -> None:
     f = IntervalFunction(ca.Function("f", [x], [3 * ca.log(x)]))
     (b,) = f([(0.0, 1.0)])
     assert b.lo == -INF and b.undefined          # the defined part reaches -inf
-    (b,) = _FUNCTIONS["exp"]([(800.0, 801.0)])
+    (b,) = _FUNCTIONS[("numpy", "exp")]([(800.0, 801.0)])
     assert b.lo > 1e308 and b.hi == INF and not b.undefined
     g = IntervalFunction(ca.Function("g", [x, y], [x**y]))
     (b,) = g([(2.0, 2.0), (2.0, np.array([2.0, 3.0]))])
@@ -1029,3 +1038,138 @@ def test_tape_queries() -> None:
         check_supported(ca.Function("bad", [z], [ca.fmod(x, y)]), "bad")
     with pytest.raises(UnsupportedOperation):
         IntervalFunction(ca.Function("bad", [z], [ca.fmod(x, y)]))
+
+
+# ---------------------------------------------------------------------- compiled tapes
+# Operations whose rules use IEEE arithmetic only (no libm call): the C rules must agree with
+# numpy's bit for bit on them, flags included. The others are checked for enclosure above.
+_IEEE_OPS = ["add", "sub", "mul", "div", "neg", "sq", "twice", "sqrt", "inv", "fabs", "fmin",
+             "fmax", "floor", "ceil", "sign", "lt", "le", "eq", "ne", "not", "and", "or",
+             "if_else", "if_else_zero"]
+needs_c = pytest.mark.skipif(not compiled.available(), reason="no C compiler for compiled tapes")
+
+
+def _same(a: Bound, b: Bound, shape: tuple[int, ...]) -> bool:
+    return all(np.array_equal(np.broadcast_to(getattr(a, f), shape),
+                              np.broadcast_to(getattr(b, f), shape), equal_nan=f in ("lo", "hi"))
+               for f in ("lo", "hi", "jump", "undefined"))
+
+
+def _edge_boxes(name: str, arity: int) -> list[list[Box]]:
+    return [bl for n, bl in _EDGE if n == name and len(bl) == arity]
+
+
+@needs_c
+@pytest.mark.parametrize("name", _IEEE_OPS)
+@sweep(10)
+@given(data=st.data())
+def test_compiled_agrees_bit_for_bit(name: str, data) -> None:
+    """Many boxes at once (drawn as in the enclosure test, plus the edge boxes): the same
+    lo, hi, jump and undefined from both evaluators."""
+    op = OPS[name]
+    box_lists = [_draw_boxes(data, op) for _ in range(60)] + _edge_boxes(name, op.arity)
+    args = [(np.array([bl[i][0] for bl in box_lists]), np.array([bl[i][1] for bl in box_lists]))
+            for i in range(op.arity)]
+    (c,) = _FUNCTIONS[("c", name)](args)
+    (n,) = _FUNCTIONS[("numpy", name)](args)
+    assert _same(c, n, (len(box_lists),)), name
+
+
+def _run_tree_batch(data, n_vars: int) -> None:
+    """A random tree over 40 boxes per variable at once, compiled: enclosure at sampled points
+    of each box, and bit-for-bit agreement with numpy when the tree calls no libm function."""
+    t = data.draw(trees(data.draw(st.integers(1, 5)), n_vars))
+    syms, folded = [ca.SX.sym(f"x{i}") for i in range(n_vars)], []
+    tape = ca.Function("tree", syms, [to_sx(t, syms, folded)])
+    assume(not folded and not reassociated(t, tape))
+    box_lists = [[data.draw(tree_box()) for _ in range(n_vars)] for _ in range(40)]
+    args = [(np.array([bl[i][0] for bl in box_lists]), np.array([bl[i][1] for bl in box_lists]))
+            for i in range(n_vars)]
+    (c,) = IntervalFunction(tape, backend="c")(args)
+    (n,) = IntervalFunction(tape, backend="numpy")(args)
+    if not (_tree_ops(t) - set(_IEEE_OPS)):
+        assert _same(c, n, (len(box_lists),)), t
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
+    lo, hi = np.broadcast_to(c.lo, (40,)), np.broadcast_to(c.hi, (40,))
+    for k, bl in enumerate(box_lists):
+        for p in combos([box_points(bx, rng) for bx in bl], rng, 2):
+            try:
+                v = to_mp(t, tuple(map(_mp, p)))
+            except _Skip:
+                continue
+            assert mp.mpf(float(lo[k])) <= v <= mp.mpf(float(hi[k])), (t, bl, p, v)
+
+
+def _tree_ops(t) -> set[str]:
+    if t[0] in ("var", "const"):
+        return set()
+    own = {"if_else"} if t[0] == "if" else {t[1]}
+    return own.union(*(_tree_ops(k) for k in t[2:]))
+
+
+@needs_c
+@pytest.mark.parametrize("n_vars", [2, 3])
+@sweep(12)
+@given(data=st.data())
+def test_compiled_random_composition(n_vars: int, data) -> None:
+    _run_tree_batch(data, n_vars)
+
+
+@pytest.mark.slow
+@needs_c
+@pytest.mark.parametrize("n_vars", [2, 3])
+@sweep(120)
+@given(data=st.data())
+def test_compiled_random_composition_slow(n_vars: int, data) -> None:
+    _run_tree_batch(data, n_vars)
+
+
+def _slab_expr():
+    """A tape with parts over one, two and three axes, a jump and a domain edge."""
+    x, y, u = ca.SX.sym("x"), ca.SX.sym("y"), ca.SX.sym("u")
+    inner = ca.sqrt(u * u + y) * (u - 0.25)
+    e = ca.vertcat(x + inner, ca.if_else(y > u, x * y, inner / y), u * u - 1.0)
+    return ca.Function("slab", [x, y, u], [e])
+
+
+@needs_c
+def test_compiled_grid_matches_numpy_slab_by_slab() -> None:
+    """Slab after slab of rows, cells and centres alternating, as an abstraction calls it: the
+    compiled tape reuses what does not depend on the slab's axis and stays equal to numpy."""
+    rng = np.random.default_rng(7)
+    fc, fn = IntervalFunction(_slab_expr(), backend="c"), IntervalFunction(_slab_expr(), "f", "numpy")
+    y = np.sort(rng.uniform(-1, 2, (2, 1, 30, 1)), axis=0)
+    u = np.sort(rng.uniform(-1, 1, (2, 1, 1, 20)), axis=0)
+    centres = [(y.mean(0), y.mean(0)), (u.mean(0), u.mean(0))]
+    for start in range(0, 12, 3):
+        for rows in ((1,), (3,)):
+            x = np.sort(rng.uniform(-2, 2, (2, rows[0], 1, 1)), axis=0) + start
+            for boxes_ in ([(x[0], x[1]), (y[0], y[1]), (u[0], u[1])],
+                           [(x.mean(0), x.mean(0))] + centres):
+                shape = (rows[0], 30, 20)
+                for a, b in zip(fc(boxes_), fn(boxes_)):
+                    assert _same(a, b, shape)
+
+
+@needs_c
+def test_compiled_results_are_read_only() -> None:
+    """Arrays a kernel may hand to a later call cannot be changed by the caller."""
+    f = IntervalFunction(_slab_expr(), backend="c")
+    b = f([(np.zeros((5, 1, 1)), np.ones((5, 1, 1))), (np.ones((1, 4, 1)), np.ones((1, 4, 1))),
+           (np.zeros((1, 1, 3)), np.ones((1, 1, 3)))])[0]
+    with pytest.raises(ValueError):
+        b.lo[...] = 0.0
+
+
+def test_backend_is_checked(monkeypatch) -> None:
+    x = ca.SX.sym("x")
+    with pytest.raises(ValueError, match="backend"):
+        IntervalFunction(ca.Function("f", [x], [x]), backend="fortran")
+    monkeypatch.setenv("CERTQ_NATIVE", "0")
+    assert not compiled.available()
+    with pytest.raises(RuntimeError, match="C compiler"):
+        IntervalFunction(ca.Function("g", [x], [x * 3.0]), backend="c")([(0.0, 1.0)])
+    # "auto" falls back to numpy when compiled tapes are switched off
+    big = np.arange(10_000.0)
+    (b,) = IntervalFunction(ca.Function("h", [x], [x * 3.0]))([(big, big)])
+    assert np.all(b.lo <= 3 * big) and np.all(b.hi >= 3 * big)
