@@ -17,16 +17,26 @@ they were before the step (a Jacobi step over the batch); a pair that several ep
 the same step is updated once, with its one target, so the result does not depend on the order
 of the episodes. A slot whose episode ends starts the next episode at once, until ``episodes``
 have been started.
+
+The steps run in C (certq/learn_kernel.c, compiled once by :mod:`certq.native`) when a C
+compiler is available, and in numpy otherwise or with ``CERTQ_NATIVE=0``. Both draw the same
+random numbers from the same numpy Generator and perform the same floating-point operations
+with the same outward rounding (one ulp, nextafter, down for q_low and up for q_high), so they
+return bit-identical tables and histories for a seed; the C step is three to five times
+faster (docs/benchmarks.md, docs/learning.md).
 """
 
 from __future__ import annotations
 
+import ctypes
 import numbers
 from dataclasses import dataclass
+from importlib import resources
 from typing import Callable
 
 import numpy as np
 
+from certq import native
 from certq.abstraction import METHODS, Abstraction, abstract
 from certq.bellman import Backup, check_gamma
 from certq.interval import down, up
@@ -35,6 +45,12 @@ from certq.solution import Solution
 
 Progress = Callable[[int, int], None]
 BEHAVIOURS = ("low", "high")
+# learn_kernel.c's pair_t: what a target needs of a pair, 32 bytes, two to a cache line.
+_PAIR = np.dtype([("lo", np.int32), ("count", np.int32), ("n_real", np.int32), ("mark", np.int32),
+                  ("g_low", float), ("g_high", float)])
+# The array fields of learn_kernel.c's learn_ctx, in order.
+_POINTERS = ("pair", "indices", "terminal", "q", "value", "greedy", "cells", "steps", "draw",
+             "pairs", "unique", "new_low", "new_high")
 
 
 def learn(abst: Abstraction, gamma: float, *, alpha: float = 0.4, exploration: float = 0.4,
@@ -239,32 +255,171 @@ class _Table:
             self.argmax[cells] = arg
 
 
+class _Walk:
+    """What a step of the episodes needs besides the tables: the relation, the parameters and
+    the slots of the running episodes (their cells and step counts in the first n slots, and
+    the step's uniform draws, 3 per episode, in the first 3 n entries of ``draw``)."""
+
+    def __init__(self, abst: Abstraction, settings: _Settings) -> None:
+        self.n_in, self.n_cells = abst.n_inputs, abst.n_cells
+        self.exploration, self.alpha = settings.exploration, settings.alpha
+        self.max_steps = settings.max_steps
+        self.indptr, self.indices, self.terminal = abst.indptr, abst.indices, abst.terminal
+        counts = np.diff(self.indptr)
+        # Pseudo-successors are stored after the cells of a pair: its first n_real are cells.
+        pseudo = np.concatenate([[0], np.cumsum(self.indices >= self.n_cells)])
+        self.n_real = counts - (pseudo[self.indptr[1:]] - pseudo[self.indptr[:-1]])
+        self.cells = np.empty(settings.batch, np.int64)
+        self.steps = np.empty(settings.batch, np.int64)
+        self.draw = np.empty(3 * settings.batch)
+
+
+class _NumpyStep:
+    """One Jacobi step of the running episodes with numpy (the reference implementation).
+
+    ``q_low`` and ``q_high`` are the tables being learned (the same array for one table)."""
+
+    def __init__(self, walk: _Walk, backup: Backup, q_low: np.ndarray, q_high: np.ndarray,
+                 pseudo: np.ndarray, two_tables: bool, by_high: bool) -> None:
+        self.walk, self.backup, self.two_tables = walk, backup, two_tables
+        self.low = _Table(q_low, greedy=not by_high, pseudo=pseudo)
+        self.high = _Table(q_high, greedy=by_high, pseudo=pseudo) if two_tables else self.low
+        self.greedy = (self.high if by_high else self.low).argmax
+        self.q_low, self.q_high = self.low.q, self.high.q
+        self.mark = np.empty(walk.n_cells * walk.n_in, np.int64)
+        self.last_entry = max(walk.indices.size - 1, 0)
+
+    def __call__(self, n: int) -> tuple[int, int]:
+        """Advance the first n episodes; returns (episodes still running, pairs updated)."""
+        w, low, high = self.walk, self.low, self.high
+        cells, steps = w.cells[:n], w.steps[:n]
+        draw = w.draw[:3 * n].reshape(3, n)
+        random_input = np.minimum((draw[1] * w.n_in).astype(np.int64), w.n_in - 1)
+        pairs = cells * w.n_in + np.where(draw[0] < w.exploration, random_input,
+                                          self.greedy[cells])
+        order = np.arange(n)
+        self.mark[pairs] = order
+        first = self.mark[pairs] == order  # one occurrence of each pair
+        unique, touched = pairs[first], cells[first]
+        t_low, t_high = self.backup.targets(unique, low.extended, high.extended)
+        low.set(unique, touched, _relax_low(low.flat[unique], t_low, w.alpha))
+        if self.two_tables:
+            high.set(unique, touched, _relax_high(high.flat[unique], t_high, w.alpha))
+        k = w.n_real[pairs]
+        pick = np.minimum((draw[2] * k).astype(np.int64), np.maximum(k - 1, 0))
+        nxt = w.indices[np.minimum(w.indptr[pairs] + pick, self.last_entry)].astype(np.int64)
+        steps += 1
+        alive = k > 0
+        alive[alive] = ~w.terminal[nxt[alive]]
+        alive &= steps < w.max_steps
+        kept = nxt[alive]
+        w.steps[:kept.size] = steps[alive]
+        w.cells[:kept.size] = kept
+        return kept.size, unique.size
+
+
+class _Context(ctypes.Structure):
+    """learn_ctx of learn_kernel.c, field for field."""
+
+    _fields_ = ([(name, ctypes.c_int64) for name in ("n_in", "width", "max_steps", "two",
+                                                     "by_high")]
+                + [(name, ctypes.c_double) for name in ("exploration", "alpha", "gamma")]
+                + [(name, ctypes.c_void_p) for name in _POINTERS]
+                + [("updates", ctypes.c_int64)])
+
+
+class _NativeStep:
+    """The same step as :class:`_NumpyStep` by the compiled kernel, on its own layout of the
+    same data: the relation packed per pair, the rows of both tables of a cell side by side
+    (``q_low`` and ``q_high`` are views of them), max_a q(s, a) and the greedy inputs. It
+    shares the episode slots."""
+
+    def __init__(self, kernel: ctypes.CDLL, walk: _Walk, backup: Backup, q_low: np.ndarray,
+                 q_high: np.ndarray, pseudo: np.ndarray, two_tables: bool,
+                 by_high: bool) -> None:
+        abst, term, n_in = backup.abstraction, backup.terminal, walk.n_in
+        pair = _aligned(abst.n_pairs, _PAIR)
+        pair["lo"] = walk.indptr[:-1]
+        pair["count"] = np.diff(walk.indptr)
+        pair["n_real"] = walk.n_real
+        pair["g_low"], pair["g_high"] = abst.g_low.reshape(-1), abst.g_high.reshape(-1)
+        width = _row_width(n_in)
+        rows = _aligned(walk.n_cells * width, np.dtype(float)).reshape(walk.n_cells, width)
+        rows[:, :n_in], rows[:, n_in:2 * n_in] = q_low, q_high
+        rows[:, 2 * n_in], rows[:, 2 * n_in + 1] = term.lo_term, term.hi_term
+        self.q_low = rows[:, :n_in]
+        self.q_high = rows[:, n_in:2 * n_in] if two_tables else self.q_low
+        every = np.arange(walk.n_cells)
+        v_low, arg_low = _best(q_low.reshape(-1), every, n_in, not by_high)
+        v_high, arg_high = _best(q_high.reshape(-1), every, n_in, by_high)
+        batch = walk.cells.size
+        arrays = dict(
+            pair=pair, indices=np.ascontiguousarray(walk.indices, np.int32),
+            terminal=np.ascontiguousarray(walk.terminal, np.bool_).view(np.uint8), q=rows,
+            value=np.stack([np.concatenate([v_low, pseudo]), np.concatenate([v_high, pseudo])],
+                           axis=1),
+            greedy=(arg_high if by_high else arg_low).astype(np.int32), cells=walk.cells,
+            steps=walk.steps, draw=walk.draw, pairs=np.empty(batch, np.int64),
+            unique=np.empty(batch, np.int64), new_low=np.empty(batch), new_high=np.empty(batch))
+        self._arrays = arrays  # the context points into them: keep them alive
+        self._context = _Context(n_in, width, walk.max_steps, int(two_tables), int(by_high),
+                                 walk.exploration, walk.alpha, backup.gamma,
+                                 *(arrays[name].ctypes.data for name in _POINTERS), 0)
+        self._ref = ctypes.byref(self._context)
+        self._step = kernel.learn_step
+        self._step.argtypes = [ctypes.c_void_p, ctypes.c_int64]
+        self._step.restype = ctypes.c_int64
+
+    def __call__(self, n: int) -> tuple[int, int]:
+        """Advance the first n episodes; returns (episodes still running, pairs updated)."""
+        alive = self._step(self._ref, n)
+        return alive, self._context.updates
+
+
+def _row_width(n_in: int) -> int:
+    """Doubles per row of the kernel's q: both tables and the two terminal values, 2 n_in + 2,
+    rounded up so that, 64-byte aligned, a row never straddles a cache line it need not (a
+    power of two up to 8, then a multiple of 8)."""
+    need = 2 * n_in + 2
+    return 1 << (need - 1).bit_length() if need <= 8 else -(-need // 8) * 8
+
+
+def _aligned(n: int, dtype: np.dtype, align: int = 64) -> np.ndarray:
+    """A zeroed array of n records starting at a multiple of ``align`` bytes."""
+    raw = np.zeros(n * dtype.itemsize + align, np.uint8)
+    start = -raw.ctypes.data % align
+    return raw[start:start + n * dtype.itemsize].view(dtype)
+
+
+def _kernel() -> ctypes.CDLL | None:
+    """The compiled learning step, or None (no compiler, or CERTQ_NATIVE=0)."""
+    source = resources.files("certq").joinpath("learn_kernel.c").read_text()
+    return native.load(source, "learn")
+
+
+def kernel_available() -> bool:
+    """Whether :func:`learn` runs its steps by the compiled kernel (else by numpy)."""
+    return _kernel() is not None
+
+
 def _learn(abst: Abstraction, settings: _Settings, reference: Solution | None,
            progress: Progress | None, *, two_tables: bool) -> Solution:
     """The batched episode loop shared by both algorithms (one table when not ``two_tables``)."""
-    gamma, alpha, exploration = settings.gamma, settings.alpha, settings.exploration
-    episodes, max_steps, batch = settings.episodes, settings.max_steps, settings.batch
-    record_every = settings.record_every
+    episodes, batch, record_every = settings.episodes, settings.batch, settings.record_every
     starts = np.flatnonzero(~abst.terminal)
     if starts.size == 0:
         raise ValueError("every cell of the abstraction is terminal: there is nothing to learn")
-    backup = Backup(abst, gamma)
+    backup = Backup(abst, settings.gamma)
     q_low, q_high = backup.initial(settings.init)
     by_high = two_tables and settings.behaviour == "high"
-    pseudo_values = backup.values(q_low[:0], q_high[:0])[0]  # the OUTSIDE and GOAL values
-    low = _Table(q_low, greedy=not by_high, pseudo=pseudo_values)
-    high = _Table(q_high, greedy=by_high, pseudo=pseudo_values) if two_tables else low
-    greedy = (high if by_high else low).argmax
-    n_in, n_cells = abst.n_inputs, abst.n_cells
-    indptr, indices = abst.indptr, abst.indices
-    counts = np.diff(indptr)
-    live = np.flatnonzero(counts > 0)
-    # Pseudo-successors are stored after the cells of a pair: its first n_real entries are cells.
-    pseudo = np.concatenate([[0], np.cumsum(indices >= n_cells)])
-    n_real = counts - (pseudo[indptr[1:]] - pseudo[indptr[:-1]])
-    last_entry = max(indices.size - 1, 0)
-    terminal = abst.terminal
-    mark = np.empty(abst.n_pairs, np.int64)
+    pseudo = backup.values(q_low[:0], q_high[:0])[0]  # the OUTSIDE and GOAL values
+    live = np.flatnonzero(np.diff(abst.indptr) > 0)
+    walk = _Walk(abst, settings)
+    # The kernel holds successor offsets and slot numbers in int32.
+    kernel = _kernel() if max(abst.n_transitions, settings.batch) < 2**31 else None
+    step = _NumpyStep(walk, backup, q_low, q_high, pseudo, two_tables, by_high) \
+        if kernel is None else \
+        _NativeStep(kernel, walk, backup, q_low, q_high, pseudo, two_tables, by_high)
     rng = np.random.default_rng(settings.seed)
 
     history: dict[str, list] = {"episodes": [], "updates": []}
@@ -277,46 +432,28 @@ def _learn(abst: Abstraction, settings: _Settings, reference: Solution | None,
         history["episodes"].append(done)
         history["updates"].append(updates)
         if two_tables:
-            history["gap"].append(_max_gap(low.q, high.q, live))
+            history["gap"].append(_max_gap(step.q_low, step.q_high, live))
         if reference is not None:
-            history["error_low"].append(_max_abs(low.q, reference.q_low))
-            history["error_high"].append(_max_abs(high.q, reference.q_high))
+            history["error_low"].append(_max_abs(step.q_low, reference.q_low))
+            history["error_high"].append(_max_abs(step.q_high, reference.q_high))
 
-    cells = np.empty(0, np.int64)
-    steps = np.empty(0, np.int64)
-    started = done = updates = 0
+    n = started = done = updates = 0
     next_record = record_every
     record(0, 0)
     while True:
-        fresh = min(batch - cells.size, episodes - started)
+        fresh = min(batch - n, episodes - started)
         if fresh > 0:
-            cells = np.concatenate([cells, starts[rng.integers(0, starts.size, fresh)]])
-            steps = np.concatenate([steps, np.zeros(fresh, np.int64)])
+            walk.cells[n:n + fresh] = starts[rng.integers(0, starts.size, fresh)]
+            walk.steps[n:n + fresh] = 0
+            n += fresh
             started += fresh
-        n = cells.size
         if n == 0:
             break
-        draw = rng.random((3, n))
-        random_input = np.minimum((draw[1] * n_in).astype(np.int64), n_in - 1)
-        pairs = cells * n_in + np.where(draw[0] < exploration, random_input, greedy[cells])
-        order = np.arange(n)
-        mark[pairs] = order
-        first = mark[pairs] == order  # one occurrence of each pair
-        unique, touched = pairs[first], cells[first]
-        t_low, t_high = backup.targets(unique, low.extended, high.extended)
-        low.set(unique, touched, _relax_low(low.flat[unique], t_low, alpha))
-        if two_tables:
-            high.set(unique, touched, _relax_high(high.flat[unique], t_high, alpha))
-        updates += unique.size
-        k = n_real[pairs]
-        pick = np.minimum((draw[2] * k).astype(np.int64), np.maximum(k - 1, 0))
-        nxt = indices[np.minimum(indptr[pairs] + pick, last_entry)].astype(np.int64)
-        steps += 1
-        alive = k > 0
-        alive[alive] = ~terminal[nxt[alive]]
-        alive &= steps < max_steps
-        done += n - int(alive.sum())
-        cells, steps = nxt[alive], steps[alive]
+        rng.random(out=walk.draw[:3 * n])
+        alive, updated = step(n)
+        updates += updated
+        done += n - alive
+        n = alive
         if done >= next_record:
             record(done, updates)
             next_record = (done // record_every + 1) * record_every
@@ -326,9 +463,10 @@ def _learn(abst: Abstraction, settings: _Settings, reference: Solution | None,
         record(done, updates)
         if progress is not None:
             progress(done, episodes)
-    res_low, res_high = backup.residuals(low.q, high.q)
-    return Solution(abstraction=abst, gamma=gamma, q_low=low.q,
-                    q_high=high.q if two_tables else low.q.copy(),
+    q_low = np.ascontiguousarray(step.q_low)
+    q_high = np.ascontiguousarray(step.q_high) if two_tables else q_low.copy()
+    res_low, res_high = backup.residuals(q_low, q_high)
+    return Solution(abstraction=abst, gamma=settings.gamma, q_low=q_low, q_high=q_high,
                     solver="q-learning" if two_tables else "uniform", iterations=updates,
                     residual_low=res_low, residual_high=res_high, init=settings.init,
                     history={key: np.asarray(v) for key, v in history.items()})

@@ -1,20 +1,24 @@
 """certq.learn: Algorithm 3 (corrected) reaches certq.solve; the update rule by hand; the
-uniform baseline; determinism; soundness through the residual shift; argument checks."""
+uniform baseline; determinism; soundness through the residual shift; the compiled step equals
+the numpy one bit for bit; argument checks."""
 
 from __future__ import annotations
 
+import ctypes
 import io
+from importlib import resources
 
 import casadi as ca
 import numpy as np
 import pytest
 
 import certq
+from certq import native
 from certq.abstraction import Abstraction
 from certq.bellman import Backup
 from certq.catalog import load_model
 from certq.grid import Grid, InputSet
-from certq.learn import learn, learn_uniform
+from certq.learn import kernel_available, learn, learn_uniform
 from certq.progress import ProgressBar
 from certq.solve import solve
 
@@ -172,14 +176,27 @@ def test_residual_shift_bounds_the_fixed_points_at_any_stage(car20, episodes, be
     assert sol.residual_low >= 0 and sol.residual_high >= 0
 
 
-def test_terminal_values_in_the_goal_and_avoid_boxes():
-    """Cells that meet the goal and avoid boxes mix their terminal values as solve() does."""
+def _avoid_car() -> Abstraction:
+    """The gym car at 20 x 20 with two avoid boxes, one inside the track and one cutting cells."""
     base = load_model("mountain_car_gym")
     model = certq.Model(base.x, base.u, base.next_state, base.state_bounds, base.input_bounds,
                         reward=-1.0, goal=base.goal,
                         avoid=[([0.52, 0.003], [0.57, 0.02]), ([-0.9, -0.01], [-0.7, 0.02])],
                         name="mountain_car_gym_avoid")
-    abst = certq.abstract(model, cells=(20, 20), input_values=THREE)
+    return certq.abstract(model, cells=(20, 20), input_values=THREE)
+
+
+def _no_leaving_car() -> Abstraction:
+    """The paper's car at 20 x 20 with outside_value=-inf: leaving is forbidden."""
+    base = load_model("mountain_car")
+    model = certq.Model(base.x, base.u, base.next_state, base.state_bounds, base.input_bounds,
+                        reward=-1.0, goal=base.goal, outside_value=-np.inf, name="no_leaving")
+    return certq.abstract(model, cells=(20, 20), input_values=THREE)
+
+
+def test_terminal_values_in_the_goal_and_avoid_boxes():
+    """Cells that meet the goal and avoid boxes mix their terminal values as solve() does."""
+    abst = _avoid_car()
     assert np.any(abst.avoid_meets & ~abst.avoid_inside) and np.any(abst.avoid_inside)
     ref = solve(abst, GAMMA)
     sol = learn(abst, GAMMA, episodes=60_000, max_steps=20, batch=1024)
@@ -189,10 +206,7 @@ def test_terminal_values_in_the_goal_and_avoid_boxes():
 def test_leaving_forbidden_infinite_values():
     """outside_value=-inf (leaving forbidden): no NaN, the same -inf entries as solve(), and
     within 1e-3 of it elsewhere (after 79k episodes, seed 0)."""
-    base = load_model("mountain_car")
-    model = certq.Model(base.x, base.u, base.next_state, base.state_bounds, base.input_bounds,
-                        reward=-1.0, goal=base.goal, outside_value=-np.inf, name="no_leaving")
-    abst = certq.abstract(model, cells=(20, 20), input_values=THREE)
+    abst = _no_leaving_car()
     ref = solve(abst, GAMMA)
     assert np.isinf(ref.q_low).any()
     sol = learn(abst, GAMMA, episodes=100_000, max_steps=20, batch=1024, reference=ref)
@@ -217,6 +231,102 @@ def test_targets_of_a_batch_equal_the_full_sweep(car20):
     sweep = backup.sweep(q_low, q_high)
     for a, b in zip(batch, sweep):
         assert np.array_equal(a, b.reshape(-1)[pairs])
+
+
+# ------------------------------------------------------------ compiled step and numpy step
+def _by_both_steps(monkeypatch, run):
+    """run() with the numpy step (CERTQ_NATIVE=0), then with the compiled one."""
+    monkeypatch.setenv("CERTQ_NATIVE", "0")
+    assert not kernel_available()
+    by_numpy = run()
+    monkeypatch.setenv("CERTQ_NATIVE", "1")
+    if not kernel_available():
+        pytest.skip("no C compiler: learn runs the numpy step only")
+    return by_numpy, run()
+
+
+def _assert_bit_identical(a, b) -> None:
+    for x, y in ((a.q_low, b.q_low), (a.q_high, b.q_high)):
+        assert x.flags.c_contiguous and y.flags.c_contiguous
+        assert np.array_equal(x.view(np.int64), y.view(np.int64))
+    assert (a.iterations, a.residual_low, a.residual_high) == \
+        (b.iterations, b.residual_low, b.residual_high)
+    assert a.history.keys() == b.history.keys()
+    for key in a.history:
+        assert np.array_equal(a.history[key], b.history[key]), key
+
+
+def _compare_steps(monkeypatch, abst: Abstraction, **kwargs) -> certq.Solution:
+    """Learn by both steps, check they agree bit for bit; the compiled result."""
+    ref = solve(abst, GAMMA)
+    by_numpy, compiled = _by_both_steps(
+        monkeypatch, lambda: learn(abst, GAMMA, reference=ref, **kwargs))
+    _assert_bit_identical(by_numpy, compiled)
+    start = Backup(abst, GAMMA).initial(kwargs.get("init", 0.0))
+    assert not np.array_equal(compiled.q_low, start[0])
+    assert not np.array_equal(compiled.q_high, start[1])
+    return compiled
+
+
+@pytest.mark.parametrize("kwargs", [
+    dict(episodes=2000, max_steps=100, seed=1),
+    dict(episodes=2000, max_steps=100, behaviour="high", exploration=0.1, alpha=0.7, batch=100,
+         init=-3.0, record_every=150),
+])
+def test_compiled_step_gives_the_numpy_tables_bit_for_bit(monkeypatch, car20, kwargs):
+    """Same seed, same tables, history and residuals to the last bit, greedy on either table."""
+    _compare_steps(monkeypatch, car20[0], **kwargs)
+
+
+def test_compiled_step_matches_on_terminal_cells_infinities_and_duplicates(monkeypatch):
+    """Cells partly in the goal or an avoid box, -inf values (leaving forbidden), and a batch
+    much larger than the two-cell abstraction, where most pairs repeat within a step."""
+    _compare_steps(monkeypatch, _avoid_car(), episodes=3000, max_steps=50, batch=1024)
+    forbidden = _compare_steps(monkeypatch, _no_leaving_car(), episodes=3000, max_steps=50,
+                               batch=1024)
+    assert np.isneginf(forbidden.q_low).any()
+    tiny = _compare_steps(monkeypatch, _tiny([0, 1, 4, 4, 4], [0, 0, 1, 2]), episodes=40,
+                          max_steps=3, batch=8, exploration=0.5)
+    assert tiny.iterations < 40 * 3
+
+
+def test_compiled_step_gives_the_numpy_uniform_table(monkeypatch):
+    model = load_model("mountain_car_gym")
+    by_numpy, compiled = _by_both_steps(monkeypatch, lambda: learn_uniform(
+        model, cells=(20, 20), input_values=THREE, gamma=GAMMA, episodes=2000, max_steps=50))
+    _assert_bit_identical(by_numpy, compiled)
+
+
+def test_compiled_rounding_is_numpy_nextafter_and_its_reductions_are_numpy_ones():
+    """The kernel's inlined nextafter and its min/max/fmin/fmax, on special values, against
+    numpy: compiled together with a small exported wrapper."""
+    if not kernel_available():
+        pytest.skip("no C compiler")
+    source = resources.files("certq").joinpath("learn_kernel.c").read_text() + """
+void probe(const double *x, const double *y, double *out, int64_t n) {
+    for (int64_t i = 0; i < n; i++) {
+        out[i] = down(x[i]); out[n + i] = up(x[i]);
+        out[2 * n + i] = np_minimum(x[i], y[i]); out[3 * n + i] = np_maximum(x[i], y[i]);
+        out[4 * n + i] = np_fmin(x[i], y[i]); out[5 * n + i] = np_fmax(x[i], y[i]);
+    }
+}
+"""
+    lib = native.load(source, "learn_probe")
+    tiny, big = np.finfo(float).smallest_subnormal, np.finfo(float).max
+    special = np.array([0.0, -0.0, tiny, -tiny, 2 * tiny, np.finfo(float).tiny, 1.0, -1.0,
+                        0.1, -2.5, big, -big, np.inf, -np.inf, np.nan])
+    x = np.repeat(special, special.size)
+    y = np.tile(special, special.size)
+    out = np.empty(6 * x.size)
+    lib.probe(*(ctypes.c_void_p(a.ctypes.data) for a in (x, y, out)), ctypes.c_int64(x.size))
+    with np.errstate(over="ignore"):
+        expect = [np.nextafter(x, -np.inf), np.nextafter(x, np.inf), np.minimum(x, y),
+                  np.maximum(x, y), np.fmin(x, y), np.fmax(x, y)]
+    for got, want in zip(out.reshape(6, -1), expect):
+        # Equal bits, except that zeros compare by value (numpy's SIMD loops order them freely).
+        same = (got.view(np.int64) == want.view(np.int64)) | (got == want) \
+            | (np.isnan(got) & np.isnan(want))
+        assert same.all(), (x[~same], y[~same], got[~same], want[~same])
 
 
 # ----------------------------------------------------------------------- uniform baseline
