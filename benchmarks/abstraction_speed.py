@@ -5,7 +5,9 @@ Builds both mountain cars at 300 x 300 cells x 3 input values with every method,
 measured in the same process, the "jacobian" abstraction is also built the naive way, one pair
 at a time in a Python loop over the same verified inclusion functions, on a random subset of
 pairs; its time is extrapolated to all pairs and its successor sets are compared with the
-vectorised build's.
+vectorised build's. The same builds are also timed with the numpy tape evaluator
+(``CERTQ_NATIVE=0``) against the compiled tapes (the default), and one first build in a fresh
+process with an empty kernel cache shows what compiling costs once.
 
 Run from the repository root (updates its section of docs/benchmarks.md):
 
@@ -23,6 +25,9 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import itertools  # noqa: E402
 import platform  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -34,6 +39,8 @@ from certq import Abstraction, Model  # noqa: E402
 from certq.catalog import load_model  # noqa: E402
 from certq.inclusion import (IntervalFunction, differentiable_form, may_be_undefined,  # noqa: E402
                              may_jump)
+from certq import interval as iv  # noqa: E402
+from certq import native  # noqa: E402
 from certq.interval import down, up  # noqa: E402
 
 CELLS = (300, 300)
@@ -46,16 +53,35 @@ SCOTS_BYTES = 12.4
 BEGIN, END = "<!-- abstraction_speed: begin -->", "<!-- abstraction_speed: end -->"
 
 
-def timed_builds(model: Model, method: str) -> tuple[Abstraction, list[float], list[float]]:
+def timed_builds(model: Model, method: str,
+                 kind: str = "c") -> tuple[Abstraction, list[float], list[float]]:
     """The abstraction, and the wall and CPU times of ``REPEATS`` builds. On a shared machine
     the CPU time of this (single-threaded) process is the closer measure of one core."""
     wall, cpu = [], []
-    for _ in range(REPEATS):
-        t0, c0 = time.perf_counter(), time.process_time()
-        abst = certq.abstract(model, cells=CELLS, input_values=VALUES, method=method)
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
+    with native.disabled(kind == "numpy"):
+        for _ in range(REPEATS):
+            t0, c0 = time.perf_counter(), time.process_time()
+            abst = certq.abstract(model, cells=CELLS, input_values=VALUES, method=method)
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
     return abst, wall, cpu
+
+
+def first_build(model: Model, method: str) -> float:
+    """Wall seconds of a first build in a fresh process with an empty kernel cache: what
+    compiling the tapes costs once per machine (later builds load them from the cache)."""
+    with tempfile.TemporaryDirectory() as cache:
+        code = (f"import certq; certq.abstract(certq.load_model({model.name!r}), "
+                f"cells={CELLS!r}, input_values={VALUES!r}, method={method!r})")
+        env = dict(os.environ, CERTQ_CACHE=cache, CERTQ_NATIVE="1")
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code], check=True, env=env)
+        return time.perf_counter() - t0
+
+
+def same_relation(a: Abstraction, b: Abstraction) -> bool:
+    return all(np.array_equal(x, y) for x, y in ((a.indptr, b.indptr), (a.indices, b.indices),
+                                                  (a.g_low, b.g_low), (a.g_high, b.g_high)))
 
 
 class NaiveJacobian:
@@ -171,7 +197,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
-    rows, baseline = [], {}
+    rows, baseline, numpy_rows = [], {}, []
     for name in ("mountain_car_gym", "mountain_car"):
         model = load_model(name)
         for method in certq.METHODS:
@@ -184,6 +210,12 @@ def main() -> None:
                   f"cpu min {best_cpu:.3f} s: {abst.n_pairs / best:,.0f} pairs/s wall, "
                   f"{abst.n_pairs / best_cpu:,.0f} cpu; {abst.n_transitions:,} transitions, "
                   f"{abst.nbytes / abst.n_transitions:.2f} B/transition", flush=True)
+            plain, _, plain_cpu = timed_builds(model, method, "numpy")
+            numpy_rows.append((name, method, min(plain_cpu), best_cpu,
+                               min(plain_cpu) / best_cpu, same_relation(abst, plain)))
+            print(f"{'':17s} numpy tapes: cpu min {min(plain_cpu):.3f} s, compiled "
+                  f"{min(plain_cpu) / best_cpu:.2f} x faster; same relation: "
+                  f"{numpy_rows[-1][-1]}", flush=True)
             if method == "jacobian":
                 b = naive_baseline(model, abst, rng)
                 b["pairs"] = abst.n_pairs
@@ -193,6 +225,8 @@ def main() -> None:
                       f"{b['cpu_per_pair'] * abst.n_pairs:.0f} s extrapolated to "
                       f"{abst.n_pairs:,} pairs, {b['ratio']:.0f} x slower; "
                       f"{b['same']} of {NAIVE_PAIRS} pairs identical", flush=True)
+    first = first_build(load_model("mountain_car_gym"), "jacobian")
+    print(f"first gym jacobian build in a fresh process, empty kernel cache: {first:.2f} s wall")
     gym = rows[0]
     verdict = "met" if gym[6] >= TARGET_PAIRS_PER_S else "not met"
     print(f"\ntarget {TARGET_PAIRS_PER_S:,.0f} pairs/s (gym, jacobian, CPU time): {verdict} "
@@ -208,6 +242,10 @@ def main() -> None:
     naive += [f"| {n} | {b['cpu_per_pair'] * 1e6:.0f} | {b['cpu_per_pair'] * b['pairs']:.1f} | "
               f"{next(r[4] for r in rows if r[0] == n and r[1] == 'jacobian'):.3f} | "
               f"{b['ratio']:.0f} | {b['same']} of {NAIVE_PAIRS} |" for n, b in baseline.items()]
+    versus = ["| model | method | numpy tapes CPU min s | compiled tapes CPU min s | speed-up "
+              "| same relation |", "|---|---|---:|---:|---:|---|"]
+    versus += [f"| {n} | {m} | {a:.3f} | {b:.3f} | {r:.2f} | {'yes' if same else 'no'} |"
+               for n, m, a, b, r, same in numpy_rows]
     body = f"""## Abstraction build speed
 
 Command (one core: every thread pool pinned to one thread; the script sets the same defaults):
@@ -234,7 +272,17 @@ in a Python loop over the same verified inclusion functions ({NAIVE_PAIRS} rando
 pairs, CPU time extrapolated to all pairs). "identical pairs" counts the pairs whose successor
 set and reward bounds equal the vectorised build's.
 
-{chr(10).join(naive)}"""
+{chr(10).join(naive)}
+
+Interval tapes compiled to C (`certq.compiled`, the default when a C compiler is present)
+against the numpy evaluator (`CERTQ_NATIVE=0`), in the same process, same builds. "same
+relation" compares indptr, indices and both reward tables entry for entry; the two evaluators
+share every rule and differ only in the libm that computes cos (both results are widened by
+{iv.LIBM_ULPS} ulps). The tables above use the compiled tapes, loaded from the kernel cache;
+the first build on a machine also compiles them: {first:.2f} s wall for the gym car's
+`jacobian` build in a fresh process with an empty cache.
+
+{chr(10).join(versus)}"""
     update_section(args.out, body)
     print(f"\nupdated {args.out}")
 

@@ -24,11 +24,11 @@ import argparse  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
-from unittest import mock  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 import certq  # noqa: E402
+from certq import native  # noqa: E402
 from certq.bellman import Backup  # noqa: E402
 from certq.catalog import load_model  # noqa: E402
 from certq.learn import kernel_available, learn  # noqa: E402
@@ -91,7 +91,7 @@ def main() -> None:
         compiled, by_numpy = [], []
         for _ in range(args.repeats):
             compiled.append(timed(run))
-            with mock.patch.dict(os.environ, CERTQ_NATIVE="0"):  # the numpy step
+            with native.disabled():  # the numpy step
                 by_numpy.append(timed(run))
         if not same_tables(compiled[-1][2], by_numpy[-1][2]):
             raise SystemExit(f"batch {batch}: the compiled and numpy steps disagree")

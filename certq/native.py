@@ -12,6 +12,7 @@ multiply-add (the outward rounding of each operation assumes round-to-nearest pe
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import hashlib
 import os
@@ -30,6 +31,21 @@ _failed: set[str] = set()
 def enabled() -> bool:
     """Whether compiled kernels may be used: a C compiler is present and CERTQ_NATIVE != 0."""
     return os.environ.get("CERTQ_NATIVE", "1") != "0" and compiler() is not None
+
+
+@contextlib.contextmanager
+def disabled(off: bool = True):
+    """Inside the block, use the numpy versions (CERTQ_NATIVE=0), e.g. to time both."""
+    old = os.environ.get("CERTQ_NATIVE")
+    if off:
+        os.environ["CERTQ_NATIVE"] = "0"
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("CERTQ_NATIVE", None)
+        else:
+            os.environ["CERTQ_NATIVE"] = old
 
 
 @lru_cache(maxsize=1)
