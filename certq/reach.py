@@ -18,9 +18,10 @@ Cells partly in the goal get the T of their other points (the goal points need 0
 is a property of the graph and the policy only: it holds whatever the reward, the solver or the
 tables were; the reward decides only whether the policy tries to reach the goal.
 
-T is computed by backward layering, vectorised per layer: a cell is resolved at layer t when
-the last successor of its chosen pair was resolved at layer t - 1; cells never resolved keep
-inf. The layers are the longest paths, so no cell is visited more than once.
+T is the worst-case game of :mod:`certq.solve` (``worst_case``) on this graph, one input per
+cell, by its backward layering: a cell is resolved at layer t when the last successor of its
+chosen pair was resolved at layer t - 1; cells never resolved keep inf. The layers are the
+longest paths, so no cell is visited more than once.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from certq.abstraction import Abstraction, concat_ranges
+from certq.solve import Reverse, worst_case
 
 
 def reach_steps(abst: Abstraction, policy: np.ndarray) -> np.ndarray:
@@ -45,37 +47,11 @@ def reach_steps(abst: Abstraction, policy: np.ndarray) -> np.ndarray:
     pairs = np.arange(n, dtype=np.int64) * abst.n_inputs + policy
     start = abst.indptr[pairs].astype(np.int64)
     count = abst.indptr[pairs + 1].astype(np.int64) - start
-    succ = abst.indices[concat_ranges(start, count)].astype(np.int64)
-    owner = np.repeat(np.arange(n, dtype=np.int64), count)
-    real = succ < n
-    blocked_entry = (succ == n) | (real & abst.avoid_meets[np.minimum(succ, n - 1)])
-    done_at_zero = abst.goal_inside & ~abst.avoid_meets
-    blocked = np.zeros(n, bool)
-    blocked[owner[blocked_entry]] = True
-    blocked |= abst.avoid_meets | (count == 0)
-    steps = np.full(n, np.inf)
-    steps[done_at_zero] = 0.0
-    solvable = ~done_at_zero & ~blocked
-    # Reverse CSR of the real-cell entries of solvable cells: the owners waiting on each cell.
-    keep = real & solvable[owner]
-    waiting_on, waiter = succ[keep], owner[keep]
-    order = np.argsort(waiting_on, kind="stable")
-    waiter = waiter[order]
-    ptr = np.zeros(n + 1, np.int64)
-    np.cumsum(np.bincount(waiting_on, minlength=n), out=ptr[1:])
-    pending = np.bincount(waiter, minlength=n)
-    frontier = np.flatnonzero(done_at_zero)
-    t = 0
-    while True:
-        if frontier.size:
-            hit = waiter[concat_ranges(ptr[frontier], ptr[frontier + 1] - ptr[frontier])]
-            pending -= np.bincount(hit, minlength=n)
-        t += 1
-        ready = np.flatnonzero(solvable & (pending == 0) & np.isinf(steps))
-        if ready.size == 0:
-            return steps
-        steps[ready] = float(t)
-        frontier = ready
+    indptr = np.zeros(n + 1, np.int64)
+    np.cumsum(count, out=indptr[1:])
+    closed_loop = Reverse(indptr, abst.indices[concat_ranges(start, count)], n, 1)
+    _, steps = worst_case(abst, closed_loop)
+    return np.where(steps >= 0, steps, np.inf)
 
 
 def region_cells(abst: Abstraction, lo: object, hi: object) -> np.ndarray:

@@ -11,20 +11,26 @@ time-to-goal games (``"game"``), solved as SCOTS does, without iterating to a to
   last successor is; per-pair counters of unresolved successors, one layer per step.
 * ``q_high``: min over inputs and successors (the best case), a breadth-first search.
 
-OUTSIDE never resolves, GOAL is resolved at step 0. Both run backwards over a reverse CSR of
-the relation (predecessor pairs of each successor), vectorised per layer.
+OUTSIDE never resolves, GOAL is resolved at step 0. Both run backwards over the relation read
+backwards (the predecessor pairs of each successor), layer by layer: in C by
+``solve_kernel.c`` where a compiler is found (:mod:`certq.native`), else vectorised per layer
+in numpy. Both paths give identical tables; so do the residuals' sweep, by the same kernel or
+by :meth:`certq.bellman.Backup.residuals`.
 """
 
 from __future__ import annotations
 
+import ctypes
 import math
 import numbers
 import warnings
+from importlib import resources
 from typing import Callable
 
 import numpy as np
 
-from certq.abstraction import Abstraction, concat_ranges
+from certq import native
+from certq.abstraction import Abstraction, check_backend, concat_ranges
 from certq.bellman import Backup, check_gamma, max_change
 from certq.solution import Solution
 
@@ -34,7 +40,8 @@ SOLVERS = ("auto", "vi", "game")
 
 def solve(abst: Abstraction, gamma: float, *, tol: float = 1e-9, iterations: int | None = None,
           init: float = 0.0, max_iterations: int = 100_000, method: str = "auto",
-          progress: Progress | None = None) -> Solution:
+          progress: Progress | None = None, backend: str = "numpy",
+          client: object = None) -> Solution:
     """q_low and q_high of an abstraction, with their residuals max |q - T q|.
 
     Args:
@@ -50,6 +57,8 @@ def solve(abst: Abstraction, gamma: float, *, tol: float = 1e-9, iterations: int
             is not given.
         progress: called as ``progress(sweeps_done, total)`` after each sweep, ``total`` being
             ``iterations`` or ``max_iterations``, and once at the end as ``(done, done)``.
+        backend / client: ``"dask"`` runs the value iteration (``"auto"`` or ``"vi"``) over
+            blocks of rows on the workers of ``client`` (:mod:`certq.cluster`).
 
     Value iteration returns the last iterate ``q^(k)`` whose change ``|T q^(k) - q^(k)|`` was
     within ``tol``: that change is its residual, and ``iterations = k``, so the result equals
@@ -73,6 +82,11 @@ def solve(abst: Abstraction, gamma: float, *, tol: float = 1e-9, iterations: int
     init = float(init)
     if method not in SOLVERS:
         raise ValueError(f"method must be one of {', '.join(SOLVERS)}, got {method!r}")
+    if check_backend(backend, client) == "dask":
+        from certq.cluster import solve_blocks  # dask is optional: imported on use
+        return solve_blocks(abst, gamma, tol=tol, iterations=iterations, init=init,
+                            max_iterations=max_iterations, method=method, progress=progress,
+                            client=client)
     backup = Backup(abst, gamma)
     if method == "game" and iterations is not None:
         raise ValueError("method='game' computes the fixed point; iterations= needs method='vi' "
@@ -130,12 +144,12 @@ def game_cost(backup: Backup) -> tuple[float | None, str]:
     live = ~abst.terminal
     if not live.any():
         return None, "every cell is terminal"
-    g_low, g_high = abst.g_low[live], abst.g_high[live]
-    c = float(g_low.flat[0])
-    if not (c < 0 and np.all(g_low == c) and np.all(g_high == c)):
+    dead = abst.terminal[:, None]  # masks, not copies of the live rows: cheaper
+    c = float(abst.g_low[np.argmax(live), 0])
+    if not (c < 0 and np.all((abst.g_low == c) | dead) and np.all((abst.g_high == c) | dead)):
         return None, ("the reward bounds are not one negative constant on every non-terminal "
                       "pair")
-    if np.any(abst.counts[live] == 0):
+    if np.any((abst.counts == 0) & ~dead):
         return None, "some non-terminal pair has no successors"
     worst = c / (1.0 - backup.gamma)
     term = backup.terminal
@@ -154,22 +168,93 @@ def steps_value(steps: np.ndarray, cost: float, gamma: float) -> np.ndarray:
     return cost * -np.expm1(np.asarray(steps, float) * math.log(gamma)) / (1.0 - gamma)
 
 
-class _Predecessors:
-    """Reverse CSR of the relation: the pairs that list each successor id (cells, then
-    OUTSIDE and GOAL)."""
+class Reverse:
+    """The relation read backwards, the predecessor pairs of each successor id (cells, then
+    OUTSIDE and GOAL), with the layers of the two games on it. certq.reach runs the worst case
+    on the relation of a fixed policy (one input per cell).
 
-    def __init__(self, abst: Abstraction) -> None:
-        succ = abst.indices
-        order = np.argsort(succ)
-        pair_of_entry = np.repeat(np.arange(abst.n_pairs, dtype=np.int64), np.diff(abst.indptr))
-        self.pairs = pair_of_entry[order]
-        self.ptr = np.zeros(abst.n_cells + 3, np.int64)
-        np.cumsum(np.bincount(succ, minlength=abst.n_cells + 2), out=self.ptr[1:])
+    Where :func:`kernel` finds a compiler, ``solve_kernel.c`` builds and runs it as records of
+    (block of 64 pairs, bit mask), several times fewer than the entries on a grid; else numpy
+    keeps a CSR, ``pairs[ptr[v]:ptr[v + 1]]`` listing the pairs of successor v. Both give the
+    same games. Pair ids are int32: at most 2**31 - 1 pairs.
+    """
+
+    def __init__(self, indptr: np.ndarray, indices: np.ndarray, n_cells: int, n_in: int) -> None:
+        n_pairs, n_nodes = indptr.size - 1, n_cells + 2
+        if n_pairs > np.iinfo(np.int32).max:
+            raise ValueError(f"{n_pairs:,} pairs: the games index pairs with int32")
+        self.n_cells, self.n_in, self.n_pairs = n_cells, n_in, n_pairs
+        self._kernel = kernel()
+        self.ptr = np.empty(n_nodes + 1, np.int64)
+        if self._kernel is None:
+            # Successors of each pair; int64, where np.subtract.at has its fast loop.
+            self.pending = np.diff(indptr).astype(np.int64)
+            # One sort of (successor, pair) keys; the low bits give the pairs back.
+            bits = max(n_pairs - 1, 1).bit_length()
+            keys = indices.astype(np.int64) << bits
+            keys |= np.repeat(np.arange(n_pairs, dtype=np.int64), self.pending)
+            keys.sort()
+            self.ptr[:] = np.searchsorted(keys, np.arange(n_nodes + 1, dtype=np.int64) << bits)
+            self.pairs = (keys & ((1 << bits) - 1)).astype(np.int32)
+            return
+        self.pending = np.empty(n_pairs, np.int32)  # distinct successors of each pair
+        n_blocks = -(-n_pairs // 64)
+        # At most one record per entry: the pages past the records are never touched.
+        node, bits = np.empty(indices.size, np.int32), np.empty(indices.size, np.uint64)
+        ends = np.empty(n_blocks, np.int64)
+        self._kernel.records.restype = ctypes.c_int64
+        n_records = self._kernel.records(
+            _i64(n_pairs), *_c_relation(indptr, indices), _i64(n_nodes),
+            _data(np.empty(n_nodes, np.uint64)), _data(np.empty(n_nodes, np.int32)),
+            _data(self.ptr), _data(self.pending), _data(node), _data(bits), _data(ends))
+        self.blocks = np.empty(n_records, np.int32)
+        self.masks = np.empty(n_records, np.uint64)
+        self._kernel.place(_i64(n_blocks), _i64(n_nodes), _data(self.ptr),
+                           _data(np.empty(n_nodes, np.int64)), _data(node), _data(bits),
+                           _data(ends), _data(self.blocks), _data(self.masks))
 
     def of(self, nodes: np.ndarray) -> np.ndarray:
-        """Predecessor pairs of a set of nodes, concatenated (with repeats)."""
+        """Predecessor pairs of a set of nodes, concatenated (with repeats); numpy's CSR."""
         lo = self.ptr[nodes]
         return self.pairs[concat_ranges(lo, self.ptr[nodes + 1] - lo)]
+
+    def layers(self, start: np.ndarray, solvable: np.ndarray,
+               last: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Steps to the goal of every pair (int32) and cell (int64) in one game (-1: never).
+
+        ``start`` (n_cells,) marks the cells resolved at step 0 (GOAL is too), ``solvable``
+        the cells whose pairs may resolve: when their last successor is (``last``, the worst
+        case) or their first (the best case). A cell is resolved with its first pair.
+        """
+        n_in = self.n_in
+        solvable = np.repeat(solvable, n_in)
+        pending = self.pending.copy() if last else None
+        steps = np.full(self.n_pairs, -1, np.int32)
+        cell_steps = np.full(self.n_cells, -1, np.int64)
+        cell_steps[start] = 0
+        frontier = np.append(np.flatnonzero(start), self.n_cells + 1)
+        if self._kernel is not None:
+            layer = np.empty(self.n_cells + 2, np.int64)
+            layer[:frontier.size] = frontier
+            self._kernel.layers(
+                _i64(self.n_pairs), _i64(n_in), _data(self.ptr), _data(self.blocks),
+                _data(self.masks), _data(solvable.view(np.uint8)),
+                _data(np.empty(-(-self.n_pairs // 64), np.uint64)),
+                ctypes.c_void_p() if pending is None else _data(pending), _data(steps),
+                _data(cell_steps), _data(layer), _i64(frontier.size), _data(np.empty_like(layer)))
+            return steps, cell_steps
+        t = 0
+        while frontier.size:
+            preds = self.of(frontier)
+            preds = preds[solvable[preds]]
+            if pending is not None:
+                np.subtract.at(pending, preds, 1)
+                pairs = preds[pending[preds] == 0]  # with repeats: the writes are idempotent
+            else:
+                pairs = preds[steps[preds] < 0]
+            t += 1
+            frontier = _resolve(pairs, t, n_in, steps, cell_steps)
+        return steps, cell_steps
 
 
 def _resolve(pairs: np.ndarray, t: int, n_in: int, steps: np.ndarray,
@@ -182,62 +267,79 @@ def _resolve(pairs: np.ndarray, t: int, n_in: int, steps: np.ndarray,
     return frontier
 
 
-def _worst_case(abst: Abstraction, pred: _Predecessors) -> tuple[np.ndarray, np.ndarray]:
-    """Steps to the goal each pair, and each cell, guarantees whatever the successors
-    (-1: never)."""
-    n_in = abst.n_inputs
-    solvable = np.repeat(~abst.terminal & ~abst.avoid_meets, n_in)
-    pending = np.diff(abst.indptr).astype(np.int64)
-    steps = np.full(abst.n_pairs, -1, np.int64)
-    cell_steps = np.full(abst.n_cells, -1, np.int64)
-    start = np.flatnonzero(abst.goal_inside & ~abst.avoid_meets)
-    cell_steps[start] = 0
-    frontier = np.append(start, abst.n_cells + 1)
-    t = 0
-    while frontier.size:
-        preds = pred.of(frontier)
-        preds = preds[solvable[preds]]
-        np.subtract.at(pending, preds, 1)
-        pairs = preds[pending[preds] == 0]  # with repeats: assignments below are idempotent
-        t += 1
-        frontier = _resolve(pairs, t, n_in, steps, cell_steps)
-    return steps, cell_steps
+def worst_case(abst: Abstraction, rev: Reverse) -> tuple[np.ndarray, np.ndarray]:
+    """Steps to the goal each pair of ``rev``, and each cell, guarantees whatever the
+    successors (-1: never)."""
+    return rev.layers(abst.goal_inside & ~abst.avoid_meets, ~abst.terminal & ~abst.avoid_meets,
+                      last=True)
 
 
-def _best_case(abst: Abstraction, pred: _Predecessors) -> tuple[np.ndarray, np.ndarray]:
+def _best_case(abst: Abstraction, rev: Reverse) -> tuple[np.ndarray, np.ndarray]:
     """Steps to the goal each pair, and each cell, allows with the luckiest successors
     (-1: never)."""
-    n_in = abst.n_inputs
     at_goal = abst.goal_meets & ~abst.avoid_inside  # worth 0 in q_high: hi_term = 0
-    solvable = np.repeat(~at_goal & ~abst.avoid_inside, n_in)
-    steps = np.full(abst.n_pairs, -1, np.int64)
-    cell_steps = np.where(at_goal, 0, -1)
-    frontier = np.append(np.flatnonzero(at_goal), abst.n_cells + 1)
-    t = 0
-    while frontier.size:
-        preds = pred.of(frontier)
-        pairs = preds[solvable[preds] & (steps[preds] < 0)]
-        t += 1
-        frontier = _resolve(pairs, t, n_in, steps, cell_steps)
-    return steps, cell_steps
+    return rev.layers(at_goal, ~at_goal & ~abst.avoid_inside, last=False)
+
+
+def _residuals(backup: Backup, q_low: np.ndarray, q_high: np.ndarray) -> tuple[float, float]:
+    """``backup.residuals(q_low, q_high)``, by ``solve_kernel.c`` where it is compiled."""
+    lib = kernel()
+    if lib is None:
+        return backup.residuals(q_low, q_high)
+    abst, term = backup.abstraction, backup.terminal
+    tables = (*backup.values(q_low, q_high), abst.g_low, abst.g_high, term.lo_term,
+              term.hi_term)
+    out = np.empty(2)
+    lib.residuals(_i64(abst.n_cells), _i64(abst.n_inputs),
+                  *_c_relation(abst.indptr, abst.indices),
+                  *(_data(np.ascontiguousarray(a, float)) for a in tables),
+                  ctypes.c_double(backup.gamma), _data(np.ascontiguousarray(q_low, float)),
+                  _data(np.ascontiguousarray(q_high, float)), _data(out))
+    return float(out[0]), float(out[1])
+
+
+def kernel() -> ctypes.CDLL | None:
+    """The compiled ``solve_kernel.c``, or None (no C compiler, or ``CERTQ_NATIVE=0``)."""
+    return native.load(resources.files("certq").joinpath("solve_kernel.c").read_text(), "solve")
+
+
+def _c_relation(indptr: np.ndarray, indices: np.ndarray) -> tuple[object, object, object]:
+    """The kernels' three arguments for a CSR relation: its row pointers as stored if int32
+    or int64 (no copy of a large array), whether they are int64, and int32 successors."""
+    if indptr.dtype != np.int32:
+        indptr = indptr.astype(np.int64, copy=False)
+    return (_data(np.ascontiguousarray(indptr)), _i64(indptr.dtype == np.int64),
+            _data(np.ascontiguousarray(indices, np.int32)))
+
+
+def _data(a: np.ndarray) -> object:
+    """A C pointer to a contiguous array; it holds the array, so a temporary stays alive
+    through the call."""
+    return a.ctypes
+
+
+def _i64(n: int) -> ctypes.c_int64:
+    return ctypes.c_int64(n)
 
 
 def _solve_game(backup: Backup, cost: float, init: float, progress: Progress | None) -> Solution:
     """Both fixed points from the two games, and their residuals from one sweep."""
     abst, gamma = backup.abstraction, backup.gamma
     shape = (abst.n_cells, abst.n_inputs)
-    pred = _Predecessors(abst)
-    worst = backup.terminal.v_out
-    low_steps, low_cells = _worst_case(abst, pred)
-    high_steps, high_cells = _best_case(abst, pred)
-    q_low = np.where(low_steps >= 0, steps_value(low_steps, cost, gamma), worst).reshape(shape)
+    rev = Reverse(abst.indptr, abst.indices, abst.n_cells, abst.n_inputs)
+    low_steps, low_cells = worst_case(abst, rev)
+    high_steps, high_cells = _best_case(abst, rev)
+    # V of each step count that occurs (the elementwise operations of steps_value on all
+    # pairs, on fewer of them), and the worst value last, where step -1 reads it.
+    top = int(max(low_steps.max(), high_steps.max(), 0))
+    value = np.append(steps_value(np.arange(top + 1), cost, gamma), backup.terminal.v_out)
+    q_low = value[low_steps].reshape(shape)
     q_low[abst.goal_inside & ~abst.avoid_meets] = 0.0
-    q_high = np.where(high_steps >= 0, steps_value(high_steps, cost, gamma), worst).reshape(shape)
+    q_high = value[high_steps].reshape(shape)
     q_high[abst.goal_meets & ~abst.avoid_inside] = 0.0
-    n_low, n_high = backup.sweep(q_low, q_high)
+    res_low, res_high = _residuals(backup, q_low, q_high)
     if progress is not None:
         progress(1, 1)
     longest = int(max(low_cells.max(), high_cells.max(), 0))
-    return Solution(abst, gamma, q_low, q_high, "game", longest,
-                    max_change(n_low, q_low), max_change(n_high, q_high), init,
+    return Solution(abst, gamma, q_low, q_high, "game", longest, res_low, res_high, init,
                     {"steps_low": low_cells, "steps_high": high_cells})

@@ -3,6 +3,7 @@ true models that must reach the goal within the certified number of steps."""
 
 from __future__ import annotations
 
+import importlib
 import math
 
 import casadi as ca
@@ -17,6 +18,7 @@ from certq.solve import solve
 
 GAMMA = 0.99
 START = ([-0.6, 0.0], [-0.4, 0.0])  # gymnasium's start states
+solve_module = importlib.import_module("certq.solve")  # certq.solve is also the function
 
 
 def _shift_model(shift: float, goal=([-1.0], [0.1]), avoid=()) -> certq.Model:
@@ -70,8 +72,14 @@ def _reference_steps(abst, pi: np.ndarray) -> np.ndarray:
     raise AssertionError("no fixed point")
 
 
+@pytest.mark.parametrize("path", ["native", "numpy"])
 @pytest.mark.parametrize("name", ["mountain_car", "mountain_car_gym"])
-def test_layering_matches_the_reference_fixed_point(name: str) -> None:
+def test_layering_matches_the_reference_fixed_point(name: str, path: str, monkeypatch) -> None:
+    """Both paths of certq.solve's layering (compiled, numpy) against the reference."""
+    if path == "numpy":
+        monkeypatch.setenv("CERTQ_NATIVE", "0")
+    elif solve_module.kernel() is None:
+        pytest.skip("no C compiler: the numpy path is the only one")
     abst = certq.abstract(certq.load_model(name), (30, 30), input_values=[-1, 0, 1])
     sol = solve(abst, GAMMA)
     for kind in ("low", "high", "certified"):

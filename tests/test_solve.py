@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
+import importlib
+
 import numpy as np
 import pytest
 
 import certq
 from certq.bellman import Backup
 from certq.catalog import load_model
-from certq.solve import SOLVERS, game_cost, solve, steps_value
+from certq.solve import SOLVERS, Reverse, game_cost, solve, steps_value
+
+solve_module = importlib.import_module("certq.solve")  # certq.solve is also the function
 
 THREE = [[-1.0], [0.0], [1.0]]
 
@@ -133,8 +138,9 @@ def test_game_steps_give_the_values(avoid_abst):
 
 @pytest.mark.parametrize("name", ["paper_abst", "goal_avoid_abst"])
 def test_worst_case_steps_are_the_low_controllers_reach_times(name, request):
-    """Cross-check with certq.reach, an independent longest-path computation for a fixed
-    policy: the "low" controller attains the worst-case game's time in every cell."""
+    """Cross-check with certq.reach, the worst-case layering on the closed loop of the "low"
+    controller alone (one input per cell, not all of them): that controller attains the
+    worst-case game's time in every cell."""
     from certq.reach import reach_steps
 
     abst = request.getfixturevalue(name)
@@ -142,6 +148,100 @@ def test_worst_case_steps_are_the_low_controllers_reach_times(name, request):
     steps = sol.history["steps_low"]
     reach = reach_steps(abst, sol.controller("low").policy)
     np.testing.assert_array_equal(reach, np.where(steps >= 0, steps, np.inf))
+
+
+@pytest.fixture
+def native():
+    """Skip where solve_kernel.c cannot be compiled: there is only the numpy path."""
+    if solve_module.kernel() is None:
+        pytest.skip("no C compiler (or CERTQ_NATIVE=0): the numpy path is the only one")
+
+
+def _numpy_path(monkeypatch, run):
+    """``run()`` with the compiled kernels switched off."""
+    with monkeypatch.context() as m:
+        m.setenv("CERTQ_NATIVE", "0")
+        assert solve_module.kernel() is None
+        return run()
+
+
+@pytest.mark.parametrize("name", ["gym_abst", "paper_abst", "avoid_abst", "goal_avoid_abst"])
+@pytest.mark.parametrize("gamma", [0.5, 0.99])
+def test_native_and_numpy_games_are_identical(name, gamma, native, monkeypatch, request):
+    abst = request.getfixturevalue(name)
+    if name == "avoid_abst":  # the case of every kind of terminal successor
+        assert np.any(abst.indices == abst.n_cells) and abst.avoid_meets.any()
+    fast = solve(abst, gamma)
+    slow = _numpy_path(monkeypatch, lambda: solve(abst, gamma))
+    assert fast.solver == slow.solver == "game"
+    np.testing.assert_array_equal(fast.q_low, slow.q_low)
+    np.testing.assert_array_equal(fast.q_high, slow.q_high)
+    assert (fast.iterations, fast.residual_low, fast.residual_high) == \
+        (slow.iterations, slow.residual_low, slow.residual_high)
+    assert fast.history.keys() == slow.history.keys()
+    for key, steps in fast.history.items():
+        assert steps.dtype == slow.history[key].dtype == np.int64
+        np.testing.assert_array_equal(steps, slow.history[key])
+
+
+def test_layers_of_a_hand_made_relation(monkeypatch):
+    """Two cells, two inputs, OUTSIDE = 2, GOAL = 3; a repeated successor counts once. By
+    default (compiled where a compiler is found), then by numpy."""
+    indptr = np.array([0, 2, 3, 4, 6])
+    indices = np.array([1, 1, 2, 3, 0, 3], np.int32)  # {1, 1}, {OUTSIDE}, {GOAL}, {0, GOAL}
+    start, solvable = np.array([False, False]), np.array([True, True])
+
+    def games():
+        rev = Reverse(indptr, indices, 2, 2)
+        return rev.layers(start, solvable, last=True), rev.layers(start, solvable, last=False)
+
+    for got in (games(), _numpy_path(monkeypatch, games)):
+        (low, low_cells), (high, high_cells) = got
+        np.testing.assert_array_equal(low, [2, -1, 1, 3])  # (1, 1) waits for cell 0
+        np.testing.assert_array_equal(high, [2, -1, 1, 1])
+        np.testing.assert_array_equal(low_cells, [2, 1])
+        np.testing.assert_array_equal(high_cells, [2, 1])
+
+
+def _edited(abst, kind: str):
+    """``abst`` with special cases of a sweep: pairs of non-terminal cells without successors
+    (NaN Bellman parts, ``"dead"``); no reward, GOAL for OUTSIDE and goal cells for avoid cells,
+    so that from zero tables every change is a rounding at 0 (``"zero"``); infinite reward bounds
+    on the cells meeting the goal (+inf above) and an avoid box (-inf below, ``"infinite"``)."""
+    edits = {"g_low": abst.g_low.copy(), "g_high": abst.g_high.copy()}
+    if kind == "dead":
+        live = np.flatnonzero(np.repeat(~abst.terminal, abst.n_inputs))
+        dead = np.zeros(abst.n_pairs, bool)
+        dead[np.random.default_rng(5).choice(live, 30, replace=False)] = True
+        counts = np.diff(abst.indptr)
+        edits["indices"] = abst.indices[np.repeat(~dead, counts)]
+        edits["indptr"] = np.concatenate([[0], np.cumsum(np.where(dead, 0, counts))])
+    elif kind == "zero":
+        edits["g_low"][:] = edits["g_high"][:] = 0.0
+        edits["indices"] = np.where(abst.indices == abst.n_cells, abst.n_cells + 1,
+                                    abst.indices).astype(np.int32)
+        edits["avoid_meets"] = edits["avoid_inside"] = np.zeros(abst.n_cells, bool)
+        edits["goal_meets"] = abst.goal_meets | abst.avoid_meets  # worth 0, as the goal
+        edits["goal_inside"] = abst.goal_inside | abst.avoid_inside
+    else:
+        edits["g_high"][abst.goal_meets & ~abst.terminal] = np.inf
+        edits["g_low"][abst.avoid_meets & ~abst.avoid_inside] = -np.inf
+    return dataclasses.replace(abst, **edits)
+
+
+@pytest.mark.parametrize("kind", ["dead", "zero", "infinite"])
+def test_native_residuals_are_backup_residuals(kind, avoid_abst, native):
+    """The compiled sweep against Backup.residuals on the first iterates of value iteration,
+    and on tables with a NaN entry (the games' tables: above)."""
+    backup = Backup(_edited(avoid_abst, kind), 0.9)
+    tables = [backup.initial(0.0 if kind == "zero" else -2.0)]
+    for _ in range(3):
+        tables.append(backup.sweep(*tables[-1]))
+    nan_low, nan_high = (q.copy() for q in tables[-1])
+    nan_low[3, 1] = nan_high[4, 2] = np.nan
+    for q_low, q_high in [*tables, (nan_low, nan_high)]:
+        np.testing.assert_array_equal(solve_module._residuals(backup, q_low, q_high),
+                                      backup.residuals(q_low, q_high))
 
 
 def test_game_without_a_goal():

@@ -1,0 +1,173 @@
+/* The hot loops of certq.solve in C: the reverse relation, the layers of the time-to-goal
+ * games, and the residuals of one outward-rounded Bellman sweep.
+ *
+ * Each function computes exactly what its numpy counterpart computes (Reverse and
+ * Reverse.layers in certq/solve.py, Backup.residuals in certq/bellman.py), with the same
+ * rounded floating-point operations, so that both paths give identical results; certq.native
+ * compiles this without fast-math or fused multiply-adds. Pairs are
+ * p = cell * n_in + input; successor ids are the cells, then OUTSIDE (n_cells) and GOAL
+ * (n_cells + 1).
+ */
+
+#include <math.h>
+#include <stdint.h>
+
+/* Entry indptr[p] of the relation's row pointers, int64 if wide, else int32 (as stored). */
+static inline int64_t row(const void *indptr, int64_t wide, int64_t p) {
+    return wide ? ((const int64_t *)indptr)[p] : ((const int32_t *)indptr)[p];
+}
+
+/* The reverse relation, by blocks of 64 consecutive pairs: a record (block b, mask m) in
+ * ptr[v] .. ptr[v + 1] says that the pairs 64 b + i with bit i of m set list successor v.
+ * The pairs of a block have neighbouring cells, hence mostly the same successors: on grid
+ * abstractions there are several times fewer records than entries.
+ *
+ * records() runs over the blocks in order and, per block, ORs each entry's bit into mask[v]
+ * (scratch of n_nodes words) and lists the nodes it touched; it writes the block's records in
+ * that order to node and bits (at most one per entry) and their end to ends[b], counts them per
+ * node in ptr[v + 1] and writes each pair's number of distinct successors to pending. Returns
+ * the number of records. */
+int64_t records(int64_t n_pairs, const void *indptr, int64_t wide, const int32_t *indices,
+                int64_t n_nodes, uint64_t *mask, int32_t *touched, int64_t *ptr,
+                int32_t *pending, int32_t *node, uint64_t *bits, int64_t *ends) {
+    for (int64_t v = 0; v < n_nodes; v++) mask[v] = 0;
+    for (int64_t v = 0; v <= n_nodes; v++) ptr[v] = 0;
+    int64_t n_records = 0;
+    for (int64_t b = 0; 64 * b < n_pairs; b++) {
+        const int64_t first = 64 * b, end = first + 64 < n_pairs ? first + 64 : n_pairs;
+        int64_t n = 0;
+        for (int64_t p = first; p < end; p++) {
+            const int64_t i = p - first;
+            const int64_t lo = row(indptr, wide, p), hi = row(indptr, wide, p + 1);
+            int64_t repeats = 0;
+            for (int64_t e = lo; e < hi; e++) {
+                const int32_t v = indices[e];
+                const uint64_t m = mask[v];
+                touched[n] = v;  /* kept only if v is new to this block: no branch */
+                n += m == 0;
+                repeats += (m >> i) & 1;
+                mask[v] = m | (uint64_t)1 << i;
+            }
+            pending[p] = (int32_t)(hi - lo - repeats);
+        }
+        for (int64_t k = 0; k < n; k++) {
+            const int32_t v = touched[k];
+            ptr[v + 1]++;
+            node[n_records] = v;
+            bits[n_records++] = mask[v];
+            mask[v] = 0;
+        }
+        ends[b] = n_records;
+    }
+    for (int64_t v = 0; v < n_nodes; v++) ptr[v + 1] += ptr[v];
+    return n_records;
+}
+
+/* The records grouped by node (a counting sort: block order is kept), into block and bits;
+ * cursor is scratch of n_nodes. */
+void place(int64_t n_blocks, int64_t n_nodes, const int64_t *ptr, int64_t *cursor,
+           const int32_t *node, const uint64_t *from_bits, const int64_t *ends, int32_t *block,
+           uint64_t *bits) {
+    for (int64_t v = 0; v < n_nodes; v++) cursor[v] = ptr[v];
+    for (int64_t b = 0, r = 0; b < n_blocks; b++) {
+        for (; r < ends[b]; r++) {
+            const int64_t at = cursor[node[r]]++;
+            block[at] = (int32_t)b;
+            bits[at] = from_bits[r];
+        }
+    }
+}
+
+/* One game, layer by layer from the n_frontier nodes of frontier (resolved at step 0).
+ *
+ * Only pairs with solvable[p] resolve; open (scratch, one word per block) marks those that
+ * still may. With pending (its unresolved successors per pair), a pair is resolved when its
+ * last successor is (the worst case); with pending NULL, when its first one is (the best
+ * case). A pair resolved in layer t gets steps[p] = t; its cell, if not resolved before, gets
+ * cell_steps = t and is in the next layer. steps and cell_steps hold -1 where unresolved;
+ * frontier and next (scratch) have room for n_cells + 1 nodes. */
+void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *block,
+            const uint64_t *bits, const uint8_t *solvable, uint64_t *open, int32_t *pending,
+            int32_t *steps, int64_t *cell_steps, int64_t *frontier, int64_t n_frontier,
+            int64_t *next) {
+    for (int64_t b = 0; 64 * b < n_pairs; b++) open[b] = 0;
+    for (int64_t p = 0; p < n_pairs; p++) open[p / 64] |= (uint64_t)(solvable[p] != 0) << (p % 64);
+    for (int64_t t = 1; n_frontier > 0; t++) {
+        int64_t n_next = 0;
+        for (int64_t i = 0; i < n_frontier; i++) {
+            const int64_t v = frontier[i];
+            for (int64_t r = ptr[v]; r < ptr[v + 1]; r++) {
+                const int64_t b = block[r];
+                uint64_t m = bits[r] & open[b];
+                if (!pending) open[b] &= ~m;
+                while (m) {
+                    const int64_t p = 64 * b + __builtin_ctzll(m);
+                    m &= m - 1;
+                    if (pending && --pending[p] != 0) continue;
+                    steps[p] = (int32_t)t;
+                    const int64_t c = p / n_in;
+                    if (cell_steps[c] < 0) {
+                        cell_steps[c] = t;
+                        next[n_next++] = c;
+                    }
+                }
+            }
+        }
+        int64_t *swap = frontier;
+        frontier = next;
+        next = swap;
+        n_frontier = n_next;
+    }
+}
+
+/* np.nextafter(x, inf) if up, else np.nextafter(x, -inf), without the call: as integers, the
+ * bit patterns of the positive floats increase with them and those of the negative ones
+ * decrease. */
+static inline double step(double x, int up) {
+    if (isnan(x) || x == (up ? INFINITY : -INFINITY)) return x;
+    if (x == 0.0) return up ? 0x1p-1074 : -0x1p-1074;
+    union { double d; int64_t i; } b = { x };
+    b.i += (x > 0.0) == (up != 0) ? 1 : -1;
+    return b.d;
+}
+
+/* bellman.max_change: fold |a - b| (0 where a == b, so equal infinities too; NaN where
+ * either is NaN) into the running maximum *m, a NaN staying as in np.max. */
+static inline void fold_change(double a, double b, double *m) {
+    const double d = a == b ? 0.0 : fabs(a - b);
+    if (!isnan(*m) && !(d <= *m)) *m = d;
+}
+
+/* Backup.residuals: max |T q - q| of both tables (out[0] low, out[1] high), rounded up.
+ * v_low, v_high are Backup.values of q (n_cells + 2); q, g and the tables are (n_cells * n_in);
+ * lo_term, hi_term (n_cells), never NaN. The terminal values mix in as np.fmin and np.fmax do:
+ * a NaN Bellman part (no successors, or inf - inf) is dropped. A NaN successor value comes from
+ * a NaN entry of q, whose own change is NaN: the residual is NaN whatever the extremes do with
+ * it, so they need not propagate it as np.minimum and np.maximum would. */
+void residuals(int64_t n_cells, int64_t n_in, const void *indptr, int64_t wide,
+               const int32_t *indices,
+               const double *v_low, const double *v_high, const double *g_low,
+               const double *g_high, const double *lo_term, const double *hi_term,
+               double gamma, const double *q_low, const double *q_high, double *out) {
+    double m_low = 0.0, m_high = 0.0;
+    for (int64_t s = 0; s < n_cells; s++) {
+        for (int64_t p = s * n_in; p < (s + 1) * n_in; p++) {
+            const int64_t lo = row(indptr, wide, p), hi = row(indptr, wide, p + 1);
+            double low = NAN, high = NAN;
+            if (hi > lo) {
+                double worst = v_low[indices[lo]], best = v_high[indices[lo]];
+                for (int64_t e = lo + 1; e < hi; e++) {
+                    const double x = v_low[indices[e]], y = v_high[indices[e]];
+                    worst = x < worst ? x : worst;
+                    best = y > best ? y : best;
+                }
+                low = step(g_low[p] + step(gamma * worst, 0), 0);
+                high = step(g_high[p] + step(gamma * best, 1), 1);
+            }
+            fold_change(low < lo_term[s] ? low : lo_term[s], q_low[p], &m_low);
+            fold_change(high > hi_term[s] ? high : hi_term[s], q_high[p], &m_high);
+        }
+    }
+    out[0] = step(m_low, 1);
+    out[1] = step(m_high, 1);
+}
