@@ -233,12 +233,14 @@ def _jacobian(model: Model, inputs_too: bool = True) -> ca.SX:
     return ca.jacobian(differentiable_form(model.next_state, z), z if inputs_too else model.x)
 
 
-def _ball_constants(model: Model, grid: Grid, inputs: InputSet, rows_per_slab: int):
+def _ball_constants(builder: "Builder"):
     """Global L_fx, L_fu (infinity norm) over the whole domain: the max of per-cell bounds."""
+    model, grid, inputs = builder.model, builder.grid, builder.inputs
+    per_slab = builder.rows_per_slab
     jac_expr = _jacobian(model)
     lfx = lfu = np.float64(0.0)
-    for start in range(0, grid.shape[0], rows_per_slab):
-        rows = _Rows.of(grid, start, min(start + rows_per_slab, grid.shape[0]))
+    for start in range(0, grid.shape[0], per_slab):
+        rows = _Rows.of(grid, start, min(start + per_slab, grid.shape[0]))
         jac = bound_on_grid(jac_expr, _axes(model), rows.boxes + [(inputs.lo, inputs.hi)],
                             "dynamics Jacobian")
         lfx = max(lfx, np.max(_row_sum_max(jac, model.n, range(model.n))))
@@ -420,7 +422,8 @@ def _expand_piece(grid: Grid, first: list[np.ndarray], span: list[np.ndarray],
 def abstract(model: Model, cells: object = None, *, eta: object = None, inputs: object = None,
              mu: object = None, input_values: object = None, method: str = "jacobian",
              lipschitz: tuple[float, float] | None = None,
-             memory_limit: int | None = None, progress: Progress | None = None) -> Abstraction:
+             memory_limit: int | None = None, progress: Progress | None = None,
+             backend: str = "numpy", client: object = None) -> Abstraction:
     """Build Sigma_D for a model.
 
     Args:
@@ -433,12 +436,18 @@ def abstract(model: Model, cells: object = None, *, eta: object = None, inputs: 
         memory_limit: bytes the stored relation may take; by default half the machine's
             memory. A larger relation is refused with the estimate, before it is allocated.
         progress: called as ``progress(done, total)`` with pair counts while building.
+        backend: ``"numpy"`` builds in this process; ``"dask"`` builds chunks of rows on the
+            workers of ``client`` (a ``distributed.Client``; by default a local cluster of two
+            worker processes, closed afterwards), with the same code and the same result
+            (:mod:`certq.cluster`).
     """
     if not isinstance(model, Model):
         raise TypeError(f"model must be a certq.Model, got {type(model).__name__}")
     if method not in METHODS + BASELINE_METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS + BASELINE_METHODS)}, "
                          f"got {method!r}")
+    if check_backend(backend, client) == "dask" and method == "centre":
+        raise ValueError("method='centre' is built in memory only: use backend='numpy'")
     if lipschitz is not None:
         if method != "lipschitz":
             raise ValueError("lipschitz= is only used by method='lipschitz'")
@@ -453,11 +462,8 @@ def abstract(model: Model, cells: object = None, *, eta: object = None, inputs: 
     grid = Grid(*model.state_bounds, cells, eta)
     inp = InputSet(*model.input_bounds, inputs, mu, input_values)
     goal_inside, goal_meets, avoid_inside, avoid_meets = _terminal_cells(model, grid)
-    terminal = goal_inside | avoid_inside
     if method == "centre":
         return _centre_abstraction(model, grid, inp, t0)
-    row_pairs = grid.size // grid.shape[0] * inp.size
-    rows_per_slab = max(1, _SLAB_PAIRS // row_pairs)
     info: dict = {}
     ball = None
     if method in ("lipschitz", "local-lipschitz"):
@@ -465,52 +471,130 @@ def abstract(model: Model, cells: object = None, *, eta: object = None, inputs: 
         info["mu"] = float(np.max(inp.half_widths)) if inp.half_widths.size else 0.0
     if method == "lipschitz":
         consts = lipschitz if lipschitz is not None else \
-            _ball_constants(model, grid, inp, rows_per_slab)
+            _ball_constants(Builder(model, grid, inp, method, None))
         info["lipschitz"] = (float(consts[0]), float(consts[1]))
         ball = (*info["lipschitz"], info["eta"], info["mu"])
-
-    # First pass, slab by slab: reward bounds and successor index ranges of every pair.
-    n_pairs = grid.size * inp.size
-    g_lo = np.empty((grid.size, inp.size))
-    g_hi = np.empty((grid.size, inp.size))
-    parts = []
-    for start in range(0, grid.shape[0], rows_per_slab):
-        rows = _Rows.of(grid, start, min(start + rows_per_slab, grid.shape[0]))
-        cells_in = slice(start * (grid.size // grid.shape[0]),
-                         (start + rows.shape[0]) * (grid.size // grid.shape[0]))
-        g_lo[cells_in], g_hi[cells_in] = _reward_bounds(model, rows, inp)
-        lo, hi, undefined = _successor_boxes(model, rows, inp, method, ball)
-        m = undefined.size
-        parts.append(_chunk_ranges(grid, model, [a.reshape(m) for a in lo],
-                                   [a.reshape(m) for a in hi], undefined.reshape(m),
-                                   ~np.repeat(terminal[cells_in], inp.size)))
-        if progress is not None:
-            progress(min(cells_in.stop * inp.size, n_pairs) // 2, n_pairs)
-    counts = np.concatenate([c[2] + c[3] + c[4] for c in parts])
-    total = int(counts.sum())
-    index_type = np.int32 if total < 2**31 - 1 else np.int64
-    need = total * 4 + (n_pairs + 1) * np.dtype(index_type).itemsize
+    builder = Builder(model, grid, inp, method, ball)
+    terminal = goal_inside | avoid_inside
     limit = memory_limit if memory_limit is not None else _default_memory_limit()
-    if need > limit:
-        raise MemoryError(
-            f"the {method!r} abstraction of {model.name!r} on {grid.shape} cells x {inp.size} "
-            f"inputs would store {total:,} transitions ({need / 2**30:.2f} GiB), over the limit "
-            f"of {limit / 2**30:.2f} GiB; use fewer cells or a tighter method")
-    indptr = np.zeros(n_pairs + 1, index_type)
-    np.cumsum(counts, out=indptr[1:])
-    indices = np.empty(total, np.int32)
-    # Second pass: write the successor ids.
-    p0 = 0
-    for first, span, n_in, out_m, goal_m in parts:
-        _expand(grid, first, span, n_in, out_m, goal_m, indptr, indices, p0)
-        p0 += n_in.size
-        if progress is not None:
-            progress(n_pairs // 2 + p0 // 2, n_pairs)
-    return Abstraction(model=model, grid=grid, inputs=inp, method=method, indptr=indptr,
-                       indices=indices, g_low=g_lo, g_high=g_hi, goal_inside=goal_inside,
-                       goal_meets=goal_meets, avoid_inside=avoid_inside,
-                       avoid_meets=avoid_meets, lipschitz=info.get("lipschitz"),
+    if backend == "dask":
+        from certq.cluster import build  # dask is optional: imported on use
+
+        piece = build(builder, terminal, limit, client, progress)
+    else:
+        piece = builder.rows(0, grid.shape[0], terminal, limit, progress)
+    return Abstraction(model=model, grid=grid, inputs=inp, method=method, indptr=piece.indptr,
+                       indices=piece.indices, g_low=piece.g_low, g_high=piece.g_high,
+                       goal_inside=goal_inside, goal_meets=goal_meets,
+                       avoid_inside=avoid_inside, avoid_meets=avoid_meets,
+                       lipschitz=info.get("lipschitz"),
                        build_seconds=time.perf_counter() - t0, info=info)
+
+
+BACKENDS = ("numpy", "dask")
+
+
+def check_backend(backend: object, client: object) -> str:
+    """The backend, checked with its client: for "dask", that dask is installed and ``client``
+    is a ``distributed.Client`` or None; for "numpy", that no client is given."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend == "dask":
+        from certq.cluster import check_client
+
+        check_client(client)
+    elif client is not None:
+        raise ValueError("client= is only used by backend='dask'")
+    return backend
+
+
+@dataclass(frozen=True)
+class Piece:
+    """The CSR relation (``indptr`` from 0) and reward bounds of the pairs of a range of rows."""
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    g_low: np.ndarray  # (cells of the rows, n_inputs)
+    g_high: np.ndarray
+
+
+def index_type(total: int) -> type:
+    """The dtype of ``indptr`` for a relation of ``total`` stored transitions."""
+    return np.int32 if total < 2**31 - 1 else np.int64
+
+
+@dataclass(frozen=True)
+class Builder:
+    """Everything that building a range of rows (along axis 0) needs. Both backends build
+    with :meth:`rows`: in memory all rows at once, on a cluster chunks of whole slabs, so that
+    every number is computed from the same arrays."""
+
+    model: Model
+    grid: Grid
+    inputs: InputSet
+    method: str
+    ball: tuple[float, float, float, float] | None  # (L_fx, L_fu, eta, mu) for "lipschitz"
+
+    @property
+    def row_cells(self) -> int:
+        """Cells per row along axis 0."""
+        return self.grid.size // self.grid.shape[0]
+
+    @property
+    def rows_per_slab(self) -> int:
+        """Rows evaluated together: large enough for numpy, small for the cache."""
+        return max(1, _SLAB_PAIRS // (self.row_cells * self.inputs.size))
+
+    def check_memory(self, total: int, limit: int, complete: bool = True) -> None:
+        """Refuse, with the estimate, a relation of ``total`` transitions (``complete`` False:
+        at least that many, the rest not built yet) that would take over ``limit`` bytes."""
+        n_pairs = self.grid.size * self.inputs.size
+        need = total * 4 + (n_pairs + 1) * np.dtype(index_type(total)).itemsize
+        if need > limit:
+            raise MemoryError(
+                f"the {self.method!r} abstraction of {self.model.name!r} on {self.grid.shape} "
+                f"cells x {self.inputs.size} inputs would store {'' if complete else 'at least '}"
+                f"{total:,} transitions ({need / 2**30:.2f} GiB), over the limit of "
+                f"{limit / 2**30:.2f} GiB; use fewer cells or a tighter method")
+
+    def rows(self, start: int, stop: int, terminal: np.ndarray, limit: int | None = None,
+             progress: Progress | None = None) -> Piece:
+        """The piece of rows [start, stop): reward bounds and successor index ranges slab by
+        slab, then the successor ids. ``terminal`` holds the rows' cells; ``limit`` (bytes of
+        the whole relation) is checked before the ids are allocated."""
+        grid, inp = self.grid, self.inputs
+        n_cells = (stop - start) * self.row_cells
+        n_pairs = n_cells * inp.size
+        g_lo = np.empty((n_cells, inp.size))
+        g_hi = np.empty((n_cells, inp.size))
+        parts = []
+        for first in range(start, stop, self.rows_per_slab):
+            rows = _Rows.of(grid, first, min(first + self.rows_per_slab, stop))
+            cells_in = slice((first - start) * self.row_cells,
+                             (first - start + rows.shape[0]) * self.row_cells)
+            g_lo[cells_in], g_hi[cells_in] = _reward_bounds(self.model, rows, inp)
+            lo, hi, undefined = _successor_boxes(self.model, rows, inp, self.method, self.ball)
+            m = undefined.size
+            parts.append(_chunk_ranges(grid, self.model, [a.reshape(m) for a in lo],
+                                       [a.reshape(m) for a in hi], undefined.reshape(m),
+                                       ~np.repeat(terminal[cells_in], inp.size)))
+            if progress is not None:
+                progress(cells_in.stop * inp.size // 2, n_pairs)
+        counts = np.concatenate([c[2] + c[3] + c[4] for c in parts])
+        total = int(counts.sum())
+        if limit is not None:
+            self.check_memory(total, limit)
+        indptr = np.zeros(n_pairs + 1, index_type(total))
+        np.cumsum(counts, out=indptr[1:])
+        indices = np.empty(total, np.int32)
+        # Second pass: write the successor ids.
+        p0 = 0
+        for first, span, n_in, out_m, goal_m in parts:
+            _expand(grid, first, span, n_in, out_m, goal_m, indptr, indices, p0)
+            p0 += n_in.size
+            if progress is not None:
+                progress(n_pairs // 2 + p0 // 2, n_pairs)
+        return Piece(indptr, indices, g_lo, g_hi)
 
 
 def _reward_bounds(model: Model, rows: _Rows, inputs: InputSet):
