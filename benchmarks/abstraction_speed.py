@@ -33,6 +33,7 @@ from pathlib import Path  # noqa: E402
 
 import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
+from doc_section import replace_section  # noqa: E402
 
 import certq  # noqa: E402
 from certq import Abstraction, Model  # noqa: E402
@@ -50,7 +51,6 @@ NAIVE_PAIRS = 2000
 TARGET_PAIRS_PER_S = 2e6
 TARGET_BYTES = 6.0
 SCOTS_BYTES = 12.4
-BEGIN, END = "<!-- abstraction_speed: begin -->", "<!-- abstraction_speed: end -->"
 
 
 def timed_builds(model: Model, method: str,
@@ -180,17 +180,6 @@ def naive_baseline(model: Model, abst: Abstraction, rng: np.random.Generator) ->
     return {"cpu_per_pair": seconds / NAIVE_PAIRS, "same": same}
 
 
-def update_section(path: Path, body: str) -> None:
-    """Replace this benchmark's section of ``path`` (between the markers), or append it."""
-    text = path.read_text() if path.exists() else "# Benchmarks\n"
-    section = f"{BEGIN}\n{body}\n{END}"
-    if BEGIN in text and END in text:
-        text = text[:text.index(BEGIN)] + section + text[text.index(END) + len(END):]
-    else:
-        text = text.rstrip("\n") + "\n\n" + section + "\n"
-    path.write_text(text)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("docs/benchmarks.md"))
@@ -283,7 +272,7 @@ the first build on a machine also compiles them: {first:.2f} s wall for the gym 
 `jacobian` build in a fresh process with an empty cache.
 
 {chr(10).join(versus)}"""
-    update_section(args.out, body)
+    replace_section("abstraction_speed", body, args.out)
     print(f"\nupdated {args.out}")
 
 

@@ -26,6 +26,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from doc_section import replace_section  # noqa: E402
 
 import certq  # noqa: E402
 from certq import native  # noqa: E402
@@ -40,7 +41,6 @@ BATCHES = (256, 1024, 4096, 16384)
 UPDATES_PER_RUN = 4_000_000
 TARGET = 5e6
 DOC = Path(__file__).resolve().parent.parent / "docs" / "benchmarks.md"
-BEGIN, END = "<!-- learn_speed: begin -->", "<!-- learn_speed: end -->"
 
 
 def timed(run) -> tuple[float, float, object]:
@@ -137,13 +137,7 @@ numpy step, which therefore stays below that rate. Python {platform.python_versi
 
 Target: at least {TARGET:,.0f} updates/s: **{verdict}** (best {rate:,.0f} at batch {best[0]:,},
 by CPU time, with the compiled step)."""
-    text = args.out.read_text() if args.out.exists() else "# Benchmarks\n"
-    section = f"{BEGIN}\n{body}\n{END}"
-    if BEGIN in text and END in text:
-        text = text[:text.index(BEGIN)] + section + text[text.index(END) + len(END):]
-    else:
-        text = text.rstrip("\n") + "\n\n" + section + "\n"
-    args.out.write_text(text)
+    replace_section("learn_speed", body, args.out)
     print(f"updated {args.out}")
 
 

@@ -31,13 +31,13 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import casadi as ca
 import numpy as np
+from doc_section import replace_section
 
 import certq
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "scaling.md"
 PNG = ROOT / "docs" / "img" / "scaling.png"
-BEGIN, END = "<!-- scaling: begin -->", "<!-- scaling: end -->"
 GAMMA = 0.99
 THREE = np.array([[-1.0], [0.0], [1.0]])
 
@@ -154,7 +154,7 @@ def plot(rows: list[dict]) -> None:
 
 def section(rows: list[dict], notes: list[str], command: str) -> str:
     """The benchmark's section of docs/scaling.md."""
-    lines = [BEGIN, "## Measured scaling", "", "Command:", "", "```bash", command, "```", "",
+    lines = ["## Measured scaling", "", "Command:", "", "```bash", command, "```", "",
              ("| model | cells | pairs | transitions | build CPU s | us/pair | solve CPU s | "
               "build peak MiB | stored MiB | peak/stored | process peak MiB |"),
              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
@@ -165,7 +165,7 @@ def section(rows: list[dict], notes: list[str], command: str) -> str:
                      f"{r['build_peak_over_base'] / 2**20:.0f} | {r['stored'] / 2**20:.0f} | "
                      f"{r['build_peak_over_base'] / r['stored']:.2f} | {r['peak'] / 2**20:.0f} |")
     lines += ["", "![scaling](img/scaling.png)", "", "Checks:", ""]
-    lines += [f"* {n}" for n in notes] + [END]
+    lines += [f"* {n}" for n in notes]
     return "\n".join(lines) + "\n"
 
 
@@ -193,13 +193,7 @@ def main() -> None:
     plot(rows)
     command = "OMP_NUM_THREADS=1 PYTHONPATH=. python benchmarks/scaling.py " + \
         " ".join(sys.argv[1:])
-    text = DOC.read_text() if DOC.exists() else ""
-    block = section(rows, notes, command.strip())
-    if BEGIN in text and END in text:
-        text = text[:text.index(BEGIN)] + block + text[text.index(END) + len(END) + 1:]
-    else:
-        text += block
-    DOC.write_text(text)
+    replace_section("scaling", section(rows, notes, command.strip()), DOC)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 from _common import log, parser, write_table
-from certq.models.scots_vehicle import CELLS, INPUT_VALUES
+from certq.models.scots_vehicle import CELLS, INPUT_VALUES, kept_transitions
 
 import certq
 from certq.reach import reach_steps
@@ -32,19 +32,6 @@ GAMMA = 0.99
 METHODS = ("jacobian", "interval", "hybrid")
 SCOTS = {"transitions": 35_772_302, "build s": 2.21, "solve s": 0.15, "winning": 48_018,
          "bytes/transition": 12.4}
-
-
-def kept_transitions(abst: certq.Abstraction) -> int:
-    """Successors of the pairs SCOTS keeps: live source off the obstacles, every successor a
-    cell of the box that meets no obstacle."""
-    n = abst.n_cells
-    idx = abst.indices
-    bad = (idx >= n) | abst.avoid_meets[np.minimum(idx, n - 1)]
-    cum = np.concatenate([[0], np.cumsum(bad, dtype=np.int64)])
-    bad_per_pair = cum[abst.indptr[1:]] - cum[abst.indptr[:-1]]
-    count = np.diff(abst.indptr)
-    source_ok = np.repeat(~abst.terminal & ~abst.avoid_meets, abst.n_inputs)
-    return int(count[(bad_per_pair == 0) & source_ok].sum())
 
 
 def run(model: certq.Model, cells: tuple[int, ...], method: str) -> list:

@@ -21,10 +21,15 @@ which are certq's ``goal_inside`` cells. Reward -1 per step: reach-avoid in mini
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import casadi as ca
 import numpy as np
 
 from certq.model import Model
+
+if TYPE_CHECKING:
+    from certq.abstraction import Abstraction
 
 CELLS = (51, 51, 35)
 STATE_BOUNDS = ([-0.1, -0.1, -3.5], [10.1, 10.1, 3.5])
@@ -66,3 +71,17 @@ def build(dt: float = 0.3, substeps: int = 10) -> Model:
                  dt=dt, substeps=substeps, name="scots_vehicle",
                  state_names=("x [m]", "y [m]", "heading [rad]"),
                  input_names=("speed [m/s]", "steering [rad]"))
+
+
+def kept_transitions(abst: Abstraction) -> int:
+    """The transitions SCOTS would store of an abstraction of this model: those of pairs from
+    a cell off the obstacles whose successors are all cells of the box that meet no obstacle
+    (SCOTS removes the other inputs; certq keeps them, with leaving as a terminal event)."""
+    n = abst.n_cells
+    idx = abst.indices
+    bad = (idx >= n) | abst.avoid_meets[np.minimum(idx, n - 1)]
+    cum = np.concatenate([[0], np.cumsum(bad, dtype=np.int64)])
+    bad_per_pair = cum[abst.indptr[1:]] - cum[abst.indptr[:-1]]
+    count = np.diff(abst.indptr)
+    source_ok = np.repeat(~abst.terminal & ~abst.avoid_meets, abst.n_inputs)
+    return int(count[(bad_per_pair == 0) & source_ok].sum())
