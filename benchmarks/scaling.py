@@ -2,9 +2,9 @@
 
 Three models: the gymnasium mountain car (2-D, 3 input values), SCOTS's vehicle (3-D, 49 input
 values) and a cart-pole defined here (4-D, 3 input values). Each size runs in a fresh
-subprocess, so ``ru_maxrss`` is that build's own peak: the peak of the build is read before
-the solve starts, and the increase over the resident size just before ``abstract`` is compared
-with the stored relation (indptr + indices + the two reward tables). Checks: time per pair
+subprocess, so its peak resident size (VmHWM) is that build's own: the peak of the build is
+read before the solve starts, and its increase over the peak just before ``abstract`` is
+compared with the stored relation (indptr + indices + the two reward tables). Checks: time per pair
 within 1.5x from one decade to the next (linear scaling) and peak build memory at most 1.5x the
 stored result at the largest size. Writes docs/img/scaling.png and its section of
 docs/scaling.md.
@@ -77,19 +77,28 @@ def cells_for(shape: tuple[float, ...], cells: float) -> tuple[int, ...]:
     return tuple(max(2, round(s * scale)) for s in shape)
 
 
+def peak_rss() -> int:
+    """Peak resident bytes of this process's own address space (VmHWM): unlike ru_maxrss it
+    is not inherited from the parent across exec."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) * 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
 def worker(name: str, pairs: float) -> dict:
     """Build and solve one size in this process; timings, peaks and sizes."""
     model, values, shape = setup(name)
     cells = cells_for(shape, pairs / len(values))
-    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    base = peak_rss()
     t0 = time.process_time()
     abst = certq.abstract(model, cells=cells, input_values=values, memory_limit=6 * 2**30)
     build_cpu = time.process_time() - t0
-    build_peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    build_peak = peak_rss()
     t0 = time.process_time()
     certq.solve(abst, GAMMA)
     solve_cpu = time.process_time() - t0
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    peak = peak_rss()
     stored = abst.nbytes + abst.g_low.nbytes + abst.g_high.nbytes
     return {"model": name, "cells": list(cells), "pairs": abst.n_pairs,
             "transitions": abst.n_transitions, "build_s": build_cpu, "solve_s": solve_cpu,

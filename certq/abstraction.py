@@ -34,7 +34,7 @@ from __future__ import annotations
 import hashlib
 import time
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import Callable
 
 import casadi as ca
@@ -45,11 +45,11 @@ from certq.inclusion import (GridBounds, bound_on_grid, differentiable_form, may
                              may_jump)
 from certq.interval import down, up
 from certq.model import Model
+from certq.successors import index_ranges, write_ids
 
 METHODS = ("jacobian", "interval", "hybrid", "lipschitz", "local-lipschitz")
 BASELINE_METHODS = ("centre",)
 _SLAB_PAIRS = 1 << 16  # pairs evaluated together: large enough for numpy, small for the cache
-_CHUNK_TRANSITIONS = 1 << 22
 
 Progress = Callable[[int, int], None]
 
@@ -227,8 +227,10 @@ def _half_widths(rows: _Rows, inputs: InputSet) -> list[np.ndarray]:
     return out
 
 
+@lru_cache(maxsize=16)
 def _jacobian(model: Model, inputs_too: bool = True) -> ca.SX:
-    """df/d(x, u), or df/dx alone when the input cells are single values (zero widths)."""
+    """df/d(x, u), or df/dx alone when the input cells are single values (zero widths); built
+    once per model, not once per slab."""
     z = ca.vertcat(model.x, model.u)
     return ca.jacobian(differentiable_form(model.next_state, z), z if inputs_too else model.x)
 
@@ -344,79 +346,6 @@ def _terminal_cells(model: Model, grid: Grid):
         avoid_inside |= per_axis(b, box_inside)
         avoid_meets |= per_axis(b, box_meets)
     return goal_inside, goal_meets, avoid_inside, avoid_meets
-
-
-def _overflow(lo: list[np.ndarray], hi: list[np.ndarray], state: tuple, goal: tuple | None):
-    """Whether part of a successor box leaves the state box outside the goal, or meets the goal."""
-    n = len(lo)
-    s_lo, s_hi = state
-    leaves = np.zeros(lo[0].shape, bool)
-    reaches_goal = np.zeros(lo[0].shape, bool)
-    for k in range(n):
-        for side in (0, 1):
-            over = lo[k] < s_lo[k] if side == 0 else hi[k] > s_hi[k]
-            if not over.any():
-                continue
-            if goal is None:
-                leaves |= over
-                continue
-            g_lo, g_hi = goal
-            # The slab of the box beyond the state box in dimension k, on this side.
-            k_lo = lo[k] if side == 0 else np.maximum(lo[k], s_hi[k])
-            k_hi = np.minimum(hi[k], s_lo[k]) if side == 0 else hi[k]
-            inside = (k_lo >= g_lo[k]) & (k_hi <= g_hi[k])
-            # The real overflow is open at the face of the state box: the goal must reach past it.
-            beyond = (g_lo[k] < s_lo[k]) if side == 0 else (g_hi[k] > s_hi[k])
-            meets = (k_lo <= g_hi[k]) & (k_hi >= g_lo[k]) & beyond
-            for i in range(n):
-                if i != k:
-                    inside &= (lo[i] >= g_lo[i]) & (hi[i] <= g_hi[i])
-                    meets &= (lo[i] <= g_hi[i]) & (hi[i] >= g_lo[i])
-            leaves |= over & ~inside
-            reaches_goal |= over & meets
-    return leaves, reaches_goal
-
-
-def _expand(grid: Grid, first: list[np.ndarray], span: list[np.ndarray], n_in: np.ndarray,
-            out_marker: np.ndarray, goal_marker: np.ndarray, indptr: np.ndarray,
-            indices: np.ndarray, p0: int) -> None:
-    """Write the successor ids of a chunk of pairs starting at pair p0 into ``indices``,
-    in pieces of at most about ``_CHUNK_TRANSITIONS`` entries to bound temporary memory."""
-    cum = np.cumsum(n_in)
-    cuts = np.searchsorted(cum, np.arange(_CHUNK_TRANSITIONS, int(cum[-1]) if cum.size else 0,
-                                          _CHUNK_TRANSITIONS), side="left")
-    bounds = np.unique(np.concatenate([[0], cuts + 1, [n_in.size]]).clip(0, n_in.size))
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        sl = slice(int(a), int(b))
-        _expand_piece(grid, [f[sl] for f in first], [s[sl] for s in span], n_in[sl],
-                      out_marker[sl], goal_marker[sl], indptr, indices, p0 + int(a))
-
-
-def _expand_piece(grid: Grid, first: list[np.ndarray], span: list[np.ndarray],
-                  n_in: np.ndarray, out_marker: np.ndarray, goal_marker: np.ndarray,
-                  indptr: np.ndarray, indices: np.ndarray, p0: int) -> None:
-    """Pairs with the same span shape share one table of flat offsets: one broadcast each."""
-    starts = indptr[p0:p0 + n_in.size].astype(np.int64)
-    strides = np.cumprod((grid.shape[1:] + (1,))[::-1])[::-1]
-    base = sum(f.astype(np.int64) * int(st) for f, st in zip(first, strides))
-    key = np.zeros(n_in.size, np.int64)
-    for sp in span:
-        key = key * (int(sp.max(initial=1)) + 1) + sp
-    key[n_in == 0] = -1
-    order = np.argsort(key, kind="stable")
-    sorted_key = key[order]
-    cuts = np.flatnonzero(np.diff(sorted_key)) + 1
-    for group in np.split(order, cuts):
-        p = group[0]
-        if n_in[p] == 0:
-            continue
-        shape = tuple(int(sp[p]) for sp in span)
-        offsets = np.ravel_multi_index(np.indices(shape).reshape(len(shape), -1), grid.shape)
-        pos = starts[group][:, None] + np.arange(offsets.size)
-        indices[pos] = base[group][:, None] + offsets
-    n_cells = grid.size
-    indices[(starts + n_in)[out_marker]] = n_cells
-    indices[(starts + n_in + out_marker)[goal_marker]] = n_cells + 1
 
 
 def abstract(model: Model, cells: object = None, *, eta: object = None, inputs: object = None,
@@ -559,15 +488,21 @@ class Builder:
 
     def rows(self, start: int, stop: int, terminal: np.ndarray, limit: int | None = None,
              progress: Progress | None = None) -> Piece:
-        """The piece of rows [start, stop): reward bounds and successor index ranges slab by
-        slab, then the successor ids. ``terminal`` holds the rows' cells; ``limit`` (bytes of
-        the whole relation) is checked before the ids are allocated."""
+        """The piece of rows [start, stop), slab by slab: reward bounds, successor boxes, their
+        index ranges, and at once the successor ids, so that only one slab's ranges exist at a
+        time and peak memory stays near the size of the result. ``indices`` grows in place
+        (``ndarray.resize``: a realloc, which the system does by remapping pages of a large
+        block, not by copying; numpy zero-fills the new part, hence a small margin).
+        ``terminal`` holds the rows' cells; ``limit`` (bytes of the whole relation) is checked
+        after every slab, before the ids grow past it."""
         grid, inp = self.grid, self.inputs
         n_cells = (stop - start) * self.row_cells
         n_pairs = n_cells * inp.size
         g_lo = np.empty((n_cells, inp.size))
         g_hi = np.empty((n_cells, inp.size))
-        parts = []
+        counts = np.zeros(n_pairs + 1, np.int32)  # counts[1 + p], summed in place at the end
+        indices = np.empty(0, np.int32)
+        total = 0
         for first in range(start, stop, self.rows_per_slab):
             rows = _Rows.of(grid, first, min(first + self.rows_per_slab, stop))
             cells_in = slice((first - start) * self.row_cells,
@@ -575,25 +510,27 @@ class Builder:
             g_lo[cells_in], g_hi[cells_in] = _reward_bounds(self.model, rows, inp)
             lo, hi, undefined = _successor_boxes(self.model, rows, inp, self.method, self.ball)
             m = undefined.size
-            parts.append(_chunk_ranges(grid, self.model, [a.reshape(m) for a in lo],
-                                       [a.reshape(m) for a in hi], undefined.reshape(m),
-                                       ~np.repeat(terminal[cells_in], inp.size)))
+            ranges = index_ranges(grid, self.model.state_bounds, self.model.goal,
+                                  [a.reshape(m) for a in lo], [a.reshape(m) for a in hi],
+                                  undefined.reshape(m), ~np.repeat(terminal[cells_in], inp.size))
+            slab = ranges.counts
+            starts = total + np.cumsum(slab) - slab
+            total += int(slab.sum())
+            if limit is not None:
+                self.check_memory(total, limit, complete=cells_in.stop == n_cells)
+            if total > indices.size:  # grow to an eighth beyond the extrapolated need
+                need = total * n_cells // cells_in.stop
+                if indices.size == 0:  # np.empty touches no page; resize zero-fills
+                    indices = np.empty(max(total, need + need // 8), np.int32)
+                else:
+                    indices.resize(max(total, need + need // 8), refcheck=False)
+            write_ids(grid, ranges, starts, indices)
+            counts[1 + cells_in.start * inp.size:1 + cells_in.stop * inp.size] = slab
             if progress is not None:
-                progress(cells_in.stop * inp.size // 2, n_pairs)
-        counts = np.concatenate([c[2] + c[3] + c[4] for c in parts])
-        total = int(counts.sum())
-        if limit is not None:
-            self.check_memory(total, limit)
-        indptr = np.zeros(n_pairs + 1, index_type(total))
-        np.cumsum(counts, out=indptr[1:])
-        indices = np.empty(total, np.int32)
-        # Second pass: write the successor ids.
-        p0 = 0
-        for first, span, n_in, out_m, goal_m in parts:
-            _expand(grid, first, span, n_in, out_m, goal_m, indptr, indices, p0)
-            p0 += n_in.size
-            if progress is not None:
-                progress(n_pairs // 2 + p0 // 2, n_pairs)
+                progress(cells_in.stop * inp.size, n_pairs)
+        indices.resize(total, refcheck=False)
+        indptr = counts if index_type(total) == np.int32 else counts.astype(np.int64)
+        np.cumsum(indptr, out=indptr)
         return Piece(indptr, indices, g_lo, g_hi)
 
 
@@ -644,25 +581,3 @@ def _default_memory_limit() -> int:
         return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
     except (ValueError, OSError, AttributeError):
         return 4 * 2**30
-
-
-def _chunk_ranges(grid: Grid, model: Model, lo: list[np.ndarray], hi: list[np.ndarray],
-                  undefined: np.ndarray, live: np.ndarray):
-    """Per pair of a chunk: first cell and span per axis, in-box count, the two markers."""
-    s_lo, s_hi = model.state_bounds
-    leaves, reaches_goal = _overflow(lo, hi, (s_lo, s_hi), model.goal)
-    leaves |= undefined
-    empty = np.zeros(live.shape, bool)
-    first, span = [], []
-    for k in range(grid.dim):
-        c_lo = np.maximum(lo[k], s_lo[k])
-        c_hi = np.minimum(hi[k], s_hi[k])
-        empty |= c_lo > c_hi
-        f, l = grid.index_range(c_lo, c_hi, k)
-        first.append(f)
-        span.append(l - f + 1)
-    n_in = np.ones(live.shape, np.int64)
-    for sp in span:
-        n_in *= sp
-    n_in[empty | ~live] = 0
-    return first, span, n_in, leaves & live, reaches_goal & live
