@@ -198,19 +198,27 @@ def _scaled_sum(terms: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Rows:
-    """The cells of a slab of rows [start, stop) along axis 0: what one build step covers."""
+    """The cells of a slab, what one build step covers: rows [start, stop) along axis 0, or
+    within one row the columns [first, last) along axis 1. Either way its cells are one
+    contiguous range of cell ids (C order)."""
 
     boxes: list  # per state axis, (lo, hi) of shape (K_k, 1)
     centres: list  # per state axis, (K_k,)
     half_widths: list  # per state axis, (K_k,)
+    cells: slice  # the slab's cell ids
 
     @classmethod
-    def of(cls, grid: Grid, start: int, stop: int) -> "_Rows":
-        sl = [slice(start, stop)] + [slice(None)] * (grid.dim - 1)
+    def of(cls, grid: Grid, start: int, stop: int, columns: slice = slice(None)) -> "_Rows":
+        sl = [slice(start, stop)] + [columns] + [slice(None)] * (grid.dim - 2)
         boxes = [(lo[s], hi[s]) for s, (lo, hi) in
                  zip(sl, (grid.axis_boxes(k) for k in range(grid.dim)))]
+        row = grid.size // grid.shape[0]
+        col = row // grid.shape[1] if grid.dim > 1 else row
+        a, b, _ = columns.indices(grid.shape[1] if grid.dim > 1 else 1)
+        cells = slice(start * row + a * col, start * row + b * col) if stop == start + 1 \
+            else slice(start * row, stop * row)
         return cls(boxes, [c[s] for s, c in zip(sl, grid.centres)],
-                   [h[s] for s, h in zip(sl, grid.half_widths)])
+                   [h[s] for s, h in zip(sl, grid.half_widths)], cells)
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -238,11 +246,9 @@ def _jacobian(model: Model, inputs_too: bool = True) -> ca.SX:
 def _ball_constants(builder: "Builder"):
     """Global L_fx, L_fu (infinity norm) over the whole domain: the max of per-cell bounds."""
     model, grid, inputs = builder.model, builder.grid, builder.inputs
-    per_slab = builder.rows_per_slab
     jac_expr = _jacobian(model)
     lfx = lfu = np.float64(0.0)
-    for start in range(0, grid.shape[0], per_slab):
-        rows = _Rows.of(grid, start, min(start + per_slab, grid.shape[0]))
+    for rows in builder.slabs(0, grid.shape[0]):
         jac = bound_on_grid(jac_expr, _axes(model), rows.boxes + [(inputs.lo, inputs.hi)],
                             "dynamics Jacobian")
         lfx = max(lfx, np.max(_row_sum_max(jac, model.n, range(model.n))))
@@ -474,6 +480,21 @@ class Builder:
         """Rows evaluated together: large enough for numpy, small for the cache."""
         return max(1, _SLAB_PAIRS // (self.row_cells * self.inputs.size))
 
+    def slabs(self, start: int, stop: int):
+        """The slabs of rows [start, stop), in order: ``rows_per_slab`` rows at a time, or,
+        where one row holds more than twice ``_SLAB_PAIRS`` pairs, pieces of a row along axis
+        1, so that a slab's temporaries stay small next to the result in 4-D and beyond."""
+        grid = self.grid
+        per_row = self.row_cells * self.inputs.size
+        if per_row <= 2 * _SLAB_PAIRS or grid.dim == 1:
+            for first in range(start, stop, self.rows_per_slab):
+                yield _Rows.of(grid, first, min(first + self.rows_per_slab, stop))
+            return
+        step = max(1, _SLAB_PAIRS // (per_row // grid.shape[1]))
+        for row in range(start, stop):
+            for col in range(0, grid.shape[1], step):
+                yield _Rows.of(grid, row, row + 1, slice(col, min(col + step, grid.shape[1])))
+
     def check_memory(self, total: int, limit: int, complete: bool = True) -> None:
         """Refuse, with the estimate, a relation of ``total`` transitions (``complete`` False:
         at least that many, the rest not built yet) that would take over ``limit`` bytes."""
@@ -490,9 +511,10 @@ class Builder:
              progress: Progress | None = None) -> Piece:
         """The piece of rows [start, stop), slab by slab: reward bounds, successor boxes, their
         index ranges, and at once the successor ids, so that only one slab's ranges exist at a
-        time and peak memory stays near the size of the result. ``indices`` grows in place
-        (``ndarray.resize``: a realloc, which the system does by remapping pages of a large
-        block, not by copying; numpy zero-fills the new part, hence a small margin).
+        time and peak memory stays near the size of the result. ``indices`` is reserved for
+        the total extrapolated from the first slab (pages are touched only where written) and
+        grows in place beyond it (``ndarray.resize``: a realloc, which the system does by
+        remapping the pages of a large block, not by copying).
         ``terminal`` holds the rows' cells; ``limit`` (bytes of the whole relation) is checked
         after every slab, before the ids grow past it."""
         grid, inp = self.grid, self.inputs
@@ -503,10 +525,9 @@ class Builder:
         counts = np.zeros(n_pairs + 1, np.int32)  # counts[1 + p], summed in place at the end
         indices = np.empty(0, np.int32)
         total = 0
-        for first in range(start, stop, self.rows_per_slab):
-            rows = _Rows.of(grid, first, min(first + self.rows_per_slab, stop))
-            cells_in = slice((first - start) * self.row_cells,
-                             (first - start + rows.shape[0]) * self.row_cells)
+        for rows in self.slabs(start, stop):
+            cells_in = slice(rows.cells.start - start * self.row_cells,
+                             rows.cells.stop - start * self.row_cells)
             g_lo[cells_in], g_hi[cells_in] = _reward_bounds(self.model, rows, inp)
             lo, hi, undefined = _successor_boxes(self.model, rows, inp, self.method, self.ball)
             m = undefined.size
@@ -518,19 +539,18 @@ class Builder:
             total += int(slab.sum())
             if limit is not None:
                 self.check_memory(total, limit, complete=cells_in.stop == n_cells)
-            if total > indices.size:  # grow to an eighth beyond the extrapolated need
+            if indices.size == 0:  # room for the extrapolated total: np.empty touches no page
                 need = total * n_cells // cells_in.stop
-                if indices.size == 0:  # np.empty touches no page; resize zero-fills
-                    indices = np.empty(max(total, need + need // 8), np.int32)
-                else:
-                    indices.resize(max(total, need + need // 8), refcheck=False)
+                indices = np.empty(max(total, need + need // 8), np.int32)
+            elif total > indices.size:  # exactly what is written next: resize zero-fills
+                indices.resize(total, refcheck=False)
             write_ids(grid, ranges, starts, indices)
             counts[1 + cells_in.start * inp.size:1 + cells_in.stop * inp.size] = slab
             if progress is not None:
                 progress(cells_in.stop * inp.size, n_pairs)
         indices.resize(total, refcheck=False)
         indptr = counts if index_type(total) == np.int32 else counts.astype(np.int64)
-        np.cumsum(indptr, out=indptr)
+        np.cumsum(indptr, out=indptr, dtype=indptr.dtype)  # in place, no wider temporary
         return Piece(indptr, indices, g_lo, g_hi)
 
 

@@ -134,6 +134,9 @@ class _Kernel:
         self.stage_of = {k: index[(masks[k], cones[k])] for k in computed}
         self.stages = [m for m, _ in keys]  # the axes of each stage
         self.stage_cones = [c for _, c in keys]
+        # Only a call with every input the same could reuse a stage that reads them all: its
+        # arrays (often the full-size outputs) are not kept for later calls.
+        self.cone = (1 << tape.n_inputs) - 1
         stored = set(tape.outputs) - set(self.constants)
         for k in computed:
             for a in tape.nodes[k].args:
@@ -270,7 +273,8 @@ class _Kernel:
         for v in values.values():  # callers share these arrays with later calls
             for a in v:
                 a.flags.writeable = False
-        self._history = [(inputs, values)] + self._history[:_HISTORY - 1]
+        kept = {k: v for k, v in values.items() if self.stage_cones[self.stage_of[k]] != self.cone}
+        self._history = [(inputs, kept)] + self._history[:_HISTORY - 1]
         from certq.inclusion import output_value
 
         out = []
@@ -294,7 +298,7 @@ class _Kernel:
             same = sum(1 << i for i, (new, old) in enumerate(zip(inputs, old_inputs))
                        if all(np.array_equal(a, b) for a, b in zip(new, old)))
             for si, cone in enumerate(self.stage_cones):
-                if out[si] is None and cone & ~same == 0:
+                if out[si] is None and cone & ~same == 0 and cone != self.cone:
                     out[si] = old_values
         return out
 

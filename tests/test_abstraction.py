@@ -352,3 +352,23 @@ def test_sound_flag_and_progress() -> None:
     baseline = certq.abstract(mountain_car(), cells=(40, 30), input_values=VALUES,
                               method="centre")
     assert not baseline.sound and np.all(baseline.counts[~baseline.terminal] == 1)
+
+
+@pytest.mark.parametrize("method", ["jacobian", "interval"])
+def test_rows_split_along_axis_1_give_the_same_relation(method: str, monkeypatch) -> None:
+    """A row of more than twice _SLAB_PAIRS pairs is built in pieces along axis 1; the
+    relation is the one built a whole row at a time."""
+    from certq import abstraction
+
+    model = certq.load_model("unicycle")
+    kwargs = dict(cells=(2, 160, 300), input_values=[[0.5, 0.2], [1.0, -0.3], [0.2, 0.0]],
+                  method=method)
+    pieces = certq.abstract(model, **kwargs)
+    grid, inputs = pieces.grid, pieces.inputs
+    builder = abstraction.Builder(model, grid, inputs, method, None)
+    slabs = list(builder.slabs(0, grid.shape[0]))
+    assert len(slabs) > grid.shape[0]  # rows were split
+    assert [s.cells.start for s in slabs[1:]] == [s.cells.stop for s in slabs[:-1]]
+    monkeypatch.setattr(abstraction, "_SLAB_PAIRS", 1 << 22)
+    whole_rows = certq.abstract(model, **kwargs)
+    assert pieces.digest == whole_rows.digest
