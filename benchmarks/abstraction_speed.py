@@ -115,11 +115,10 @@ class NaiveJacobian:
             mag[i, j] = max(abs(b.lo), abs(b.hi))
         b_lo, b_hi = np.empty(n), np.empty(n)
         undefined = False
-        columns = [j for j in range(n + m.m) if h[j] != 0]  # input values have no width
         for i in range(n):
-            r = up(mag[i, columns[0]] * h[columns[0]])
-            for j in columns[1:]:
-                r = up(r + up(mag[i, j] * h[j]))
+            r = 0.0
+            for j in range(n + m.m):
+                r = up(r + (0.0 if h[j] == 0 else up(mag[i, j] * h[j])))
             b_lo[i], b_hi[i] = down(centre[i].lo - r), up(centre[i].hi + r)
             if self.intersect:
                 b_lo[i], b_hi[i] = max(b_lo[i], image[i].lo), min(b_hi[i], image[i].hi)

@@ -225,6 +225,16 @@ class _Rows:
         return tuple(len(c) for c in self.centres)
 
 
+def _half_widths(rows: _Rows, inputs: InputSet) -> list[np.ndarray]:
+    """Per variable, its half-widths shaped to broadcast over (K_0, ..., K_{n-1}, n_inputs)."""
+    nd = len(rows.centres) + 1
+    out = [h.reshape(_broadcast_shape(k, nd, h.size)) for k, h in enumerate(rows.half_widths)]
+    for j in range(inputs.dim):
+        out.append(inputs.half_widths[:, j].reshape(
+            _broadcast_shape(nd - 1, nd, inputs.size)))
+    return out
+
+
 @lru_cache(maxsize=16)
 def _jacobian(model: Model, inputs_too: bool = True) -> ca.SX:
     """df/d(x, u), or df/dx alone when the input cells are single values (zero widths); built
@@ -252,13 +262,16 @@ def _successor_boxes(model: Model, rows: _Rows, inputs: InputSet, method: str,
 
     ``ball`` is (L_fx, L_fu, eta, mu) for the global "lipschitz" method.
     """
+    axes = _axes(model)
     boxes = rows.boxes + [(inputs.lo, inputs.hi)]
+    centre_boxes = [(c[:, None], c[:, None]) for c in rows.centres] + \
+        [(inputs.centres, inputs.centres)]
     f = model.next_state
     z = ca.vertcat(model.x, model.u)
     full = rows.shape + (inputs.size,)
     n = model.n
     need_image = method in ("interval", "hybrid") or may_jump(f, z) or may_be_undefined(f, z)
-    image = bound_on_grid(f, _axes(model), boxes, "dynamics") if need_image else None
+    image = bound_on_grid(f, axes, boxes, "dynamics") if need_image else None
     undefined = np.zeros(full, bool)
     if image is not None:
         for i in range(n):
@@ -267,11 +280,32 @@ def _successor_boxes(model: Model, rows: _Rows, inputs: InputSet, method: str,
         lo_out = [image.entry(i)[0] for i in range(n)]
         hi_out = [image.entry(i)[1] for i in range(n)]
     else:
-        if method in ("jacobian", "hybrid"):
-            lo_out, hi_out, centre_undefined = _mean_value_boxes(model, rows, inputs)
+        centre = bound_on_grid(f, axes, centre_boxes, "dynamics")
+        if method == "lipschitz":
+            lfx, lfu, eta, mu = ball
+            r = _scaled_sum([(np.float64(lfx), np.float64(eta)), (np.float64(lfu), np.float64(mu))])
+            radii = [r] * n
         else:
-            lo_out, hi_out, centre_undefined = _ball_boxes(model, rows, inputs, method, ball)
-        undefined = undefined | centre_undefined
+            # Input values have zero widths: their columns would only ever be multiplied by 0.
+            columns = n if inputs.is_finite_set else z.numel()
+            jac = bound_on_grid(_jacobian(model, columns > n), axes, boxes, "dynamics Jacobian")
+            widths = _half_widths(rows, inputs)
+            if method in ("jacobian", "hybrid"):
+                radii = [_scaled_sum([(_magnitude(jac, i, j), widths[j])
+                                      for j in range(columns)]) for i in range(n)]
+            else:  # local-lipschitz: the ball with per-cell constants
+                eta = np.float64(max(np.max(h) for h in rows.half_widths))
+                mu = np.float64(np.max(inputs.half_widths)) if inputs.half_widths.size else 0.0
+                r = _scaled_sum([(_row_sum_max(jac, n, range(n)), eta),
+                                 (_row_sum_max(jac, n, range(n, columns)), np.float64(mu))])
+                radii = [r] * n
+        lo_out, hi_out = [], []
+        for i in range(n):
+            c_lo, c_hi = centre.entry(i)
+            with np.errstate(invalid="ignore"):
+                lo_out.append(down(c_lo - radii[i]))
+                hi_out.append(up(c_hi + radii[i]))
+            undefined |= centre.flags(i)[1]
         if image is not None:
             for i in range(n):
                 i_lo, i_hi = image.entry(i)
@@ -287,84 +321,6 @@ def _successor_boxes(model: Model, rows: _Rows, inputs: InputSet, method: str,
     lo_out = [np.nan_to_num(np.broadcast_to(a, full), nan=-np.inf) for a in lo_out]
     hi_out = [np.nan_to_num(np.broadcast_to(a, full), nan=np.inf) for a in hi_out]
     return lo_out, hi_out, undefined
-
-
-def _ball_boxes(model: Model, rows: _Rows, inputs: InputSet, method: str,
-                ball: tuple[float, float, float, float] | None):
-    """The paper's ball f(c) -+ (L_fx eta + L_fu mu) per state dimension, with the global
-    constants of ``ball`` ("lipschitz") or constants bounded per pair ("local-lipschitz"),
-    and where f may be undefined at a centre."""
-    n = model.n
-    axes = _axes(model)
-    centre = bound_on_grid(model.next_state, axes, [(c[:, None], c[:, None]) for c in rows.centres]
-                           + [(inputs.centres, inputs.centres)], "dynamics")
-    if method == "lipschitz":
-        lfx, lfu, eta, mu = ball
-        r = _scaled_sum([(np.float64(lfx), np.float64(eta)), (np.float64(lfu), np.float64(mu))])
-    else:
-        # Input values have zero widths: their columns would only ever be multiplied by 0.
-        columns = n if inputs.is_finite_set else n + model.m
-        jac = bound_on_grid(_jacobian(model, columns > n), axes,
-                            rows.boxes + [(inputs.lo, inputs.hi)], "dynamics Jacobian")
-        eta = np.float64(max(np.max(h) for h in rows.half_widths))
-        mu = np.float64(np.max(inputs.half_widths)) if inputs.half_widths.size else 0.0
-        r = _scaled_sum([(_row_sum_max(jac, n, range(n)), eta),
-                         (_row_sum_max(jac, n, range(n, columns)), np.float64(mu))])
-    lo_out, hi_out, undefined = [], [], np.zeros((), bool)
-    for i in range(n):
-        c_lo, c_hi = centre.entry(i)
-        with np.errstate(invalid="ignore"):
-            lo_out.append(down(c_lo - r))
-            hi_out.append(up(c_hi + r))
-        undefined = undefined | centre.flags(i)[1]
-    return lo_out, hi_out, undefined
-
-
-@lru_cache(maxsize=16)
-def _mean_value_form(model: Model, inputs_too: bool) -> tuple[ca.SX, list[ca.SX]]:
-    """The mean-value box of f as one expression, and its grid axes.
-
-    With c the centre of a pair (xc, uc), h and w its half-widths and J the interval Jacobian
-    over the pair's box, f(z) lies in f(c) + J (z - c) with |z - c| <= (h, w), so component i
-    lies in f_i(c) -+ r_i, r_i = sum_j |J_ij| (h, w)_j. The rows of the expression are
-    f(c) - r, f(c) + r and f(c): interval evaluation gives the lower end of the first, the
-    upper end of the second, and the domain flags of the centre from the third, all in one
-    pass over the tape. Axis k carries (x_k, xc_k, h_k), the input axis (u, uc, w); with input
-    values (``inputs_too`` False) the input columns of J are left out, their widths being 0.
-    """
-    n, m = model.n, model.m
-    xc, h = ca.SX.sym("xc", n), ca.SX.sym("h", n)
-    uc, w = ca.SX.sym("uc", m), ca.SX.sym("w", m)
-    jac = _jacobian(model, inputs_too)
-    centre = ca.substitute(model.next_state, ca.vertcat(model.x, model.u), ca.vertcat(xc, uc))
-    widths = ca.vertcat(h, w) if inputs_too else h
-    radius = []
-    for i in range(n):
-        r = ca.fabs(jac[i, 0]) * widths[0]
-        for j in range(1, widths.numel()):
-            r = r + ca.fabs(jac[i, j]) * widths[j]
-        radius.append(r)
-    r = ca.vertcat(*radius)
-    axes = [ca.vertcat(model.x[k], xc[k], h[k]) for k in range(n)] + \
-        [ca.vertcat(model.u, uc, w)]
-    return ca.vertcat(centre - r, centre + r, centre), axes
-
-
-def _mean_value_boxes(model: Model, rows: _Rows, inputs: InputSet):
-    """Per state dimension the (lo, hi) of the mean-value box over the slab's pairs, and where
-    f may be undefined at a centre."""
-    n = model.n
-    expr, axes = _mean_value_form(model, not inputs.is_finite_set)
-    boxes = []
-    for (lo, hi), c, h in zip(rows.boxes, rows.centres, rows.half_widths):
-        boxes.append((np.column_stack([lo[:, 0], c, h]), np.column_stack([hi[:, 0], c, h])))
-    boxes.append((np.hstack([inputs.lo, inputs.centres, inputs.half_widths]),
-                  np.hstack([inputs.hi, inputs.centres, inputs.half_widths])))
-    b = bound_on_grid(expr, axes, boxes, "dynamics mean-value form")
-    undefined = np.zeros((), bool)
-    for i in range(n):
-        undefined = undefined | b.flags(2 * n + i)[1]
-    return [b.entry(i)[0] for i in range(n)], [b.entry(n + i)[1] for i in range(n)], undefined
 
 
 def _row_sum_max(jac: GridBounds, n: int, cols: range) -> np.ndarray:
