@@ -1,11 +1,11 @@
 """Verified inclusion functions: interval evaluation of a CasADi SX tape over many boxes at once.
 
-:class:`IntervalFunction` walks the instruction list of an SX ``casadi.Function``
-(``instruction_id``, ``instruction_input``, ``instruction_output``, ``instruction_constant``)
-and applies the outward-rounded rules of :mod:`certq.interval` to numpy arrays holding one
-entry per box, so that a whole grid is bounded in one pass. CasADi writes ``if_else(c, a, b)``
-as ``if_else_zero(c, a) + if_else_zero(!c, b)``; that pattern is recognised and evaluated as
-one selection, so an undecided condition costs the hull of the two branches and nothing more.
+:class:`IntervalFunction` reads the instruction list of an SX ``casadi.Function`` once into
+single-assignment nodes (:mod:`certq.tape`, which also fuses CasADi's two ``if_else_zero``
+halves into one selection, so an undecided condition costs the hull of the two branches and
+nothing more) and applies the outward-rounded rules of :mod:`certq.interval` to numpy arrays
+holding one entry per box, so that a whole grid is bounded in one pass. Large calls go to the
+same rules compiled to C (:mod:`certq.compiled`) when a C compiler is available.
 """
 
 from __future__ import annotations
