@@ -182,11 +182,6 @@ def _broadcast_shape(k: int, ndim: int, size: int) -> tuple[int, ...]:
     return tuple(size if i == k else 1 for i in range(ndim))
 
 
-def _magnitude(b: GridBounds, i: int, j: int) -> np.ndarray:
-    lo, hi = b.entry(i, j)
-    return np.maximum(np.abs(lo), np.abs(hi))
-
-
 def _scaled_sum(terms: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     """sum of magnitude * width, rounded up; a zero width contributes zero even next to inf."""
     total = np.zeros(())
@@ -291,7 +286,7 @@ def _successor_boxes(model: Model, rows: _Rows, inputs: InputSet, method: str,
             jac = bound_on_grid(_jacobian(model, columns > n), axes, boxes, "dynamics Jacobian")
             widths = _half_widths(rows, inputs)
             if method in ("jacobian", "hybrid"):
-                radii = [_scaled_sum([(_magnitude(jac, i, j), widths[j])
+                radii = [_scaled_sum([(jac.magnitude(i, j), widths[j])
                                       for j in range(columns)]) for i in range(n)]
             else:  # local-lipschitz: the ball with per-cell constants
                 eta = np.float64(max(np.max(h) for h in rows.half_widths))
@@ -329,7 +324,7 @@ def _row_sum_max(jac: GridBounds, n: int, cols: range) -> np.ndarray:
     for i in range(n):
         row = np.zeros(())
         for j in cols:
-            row = up(row + _magnitude(jac, i, j))
+            row = up(row + jac.magnitude(i, j))
         best = np.maximum(best, row)
     return best
 

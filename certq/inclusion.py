@@ -267,6 +267,13 @@ class GridBounds:
             return np.zeros(()), np.zeros(())
         return self.lo[(i, j)], self.hi[(i, j)]
 
+    def magnitude(self, i: int, j: int = 0) -> np.ndarray:
+        """sup |entry (i, j)| over each box: max(|lo|, |hi|), infinite where unknown."""
+        lo, hi = self.entry(i, j)
+        with np.errstate(invalid="ignore"):
+            mag = np.maximum(np.abs(lo), np.abs(hi))
+        return np.where(np.isnan(mag), np.inf, mag)
+
     def flags(self, i: int, j: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """(jump, undefined) of entry (i, j), broadcastable to the grid."""
         if (i, j) not in self.lo:

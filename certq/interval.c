@@ -24,14 +24,7 @@ static inline double nclip(double x, double lo, double hi) { return nmin(nmax(x,
 static inline double nmin4(double a, double b, double c, double d) { return nmin(nmin(a, b), nmin(c, d)); }
 static inline double nmax4(double a, double b, double c, double d) { return nmax(nmax(a, b), nmax(c, d)); }
 
-/* nextafter(x, +inf) and nextafter(x, -inf), without the library call */
-static inline double up(double x) {
-    if (!(x < INFINITY)) return x; /* NaN and +inf */
-    if (x == 0) return 0x1p-1074;
-    int64_t i; memcpy(&i, &x, 8); i += (i >= 0) ? 1 : -1; memcpy(&x, &i, 8);
-    return x;
-}
-static inline double down(double x) { return -up(-x); }
+/* up(x), down(x): one ulp of outward rounding, from certq/rounding.h */
 
 static inline double spacing(double x) { return fabs(nextafter(x, copysign(INFINITY, x)) - x); }
 

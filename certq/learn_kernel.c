@@ -17,8 +17,8 @@
  * not on arithmetic. Hence the layout: what a pair needs in 32 bytes (pair_t); the rows of both
  * tables of a cell and its terminal values in one cache line (q); both values of a cell side by
  * side (value_t). And each loop prefetches AHEAD iterations early, one link of the chain per
- * distance. nextafter is inlined as one step of the bit pattern: libm's costs a quarter of the
- * step.
+ * distance. nextafter is one step of the bit pattern (certq/rounding.h): libm's costs a quarter
+ * of the step.
  */
 
 #include <math.h>
@@ -73,23 +73,7 @@ static inline double np_maximum(double a, double b) {
 static inline double np_fmin(double a, double b) { return isnan(a) ? b : b < a ? b : a; }
 static inline double np_fmax(double a, double b) { return isnan(a) ? b : b > a ? b : a; }
 
-/* nextafter(x, -inf) and nextafter(x, +inf): the adjacent bit pattern, away from or towards
- * zero; zero goes to the least subnormal, infinities towards the finite side, NaN stays. */
-static inline double down(double x) {
-    if (isnan(x) || x == -INFINITY) return x;
-    if (x == 0.0) return -0x1p-1074;
-    union { double d; int64_t i; } b = { x };
-    b.i += x > 0.0 ? -1 : 1;
-    return b.d;
-}
-
-static inline double up(double x) {
-    if (isnan(x) || x == INFINITY) return x;
-    if (x == 0.0) return 0x1p-1074;
-    union { double d; int64_t i; } b = { x };
-    b.i += x > 0.0 ? 1 : -1;
-    return b.d;
-}
+/* up(x), down(x): one ulp of outward rounding, from certq/rounding.h */
 
 /* max_a q(s, a) of one row into *v and, if arg, its first argmax into *arg (as _best). */
 static inline void refresh(const double *row, int64_t n_in, double *v, int32_t *arg) {

@@ -48,13 +48,6 @@ def _input_boxes(model: Model, count: int) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-def _magnitude(b: GridBounds, i: int, j: int) -> np.ndarray:
-    lo, hi = b.entry(i, j)
-    with np.errstate(invalid="ignore"):
-        mag = np.maximum(np.abs(lo), np.abs(hi))
-    return np.where(np.isnan(mag), np.inf, mag)
-
-
 def _add_up(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a + b rounded up; exact (no ulp added) where one of them is 0."""
     with np.errstate(invalid="ignore", over="ignore"):
@@ -68,7 +61,7 @@ def _largest_row_sum(jac: GridBounds, rows: int, cols: range) -> float:
     for i in range(rows):
         row = np.zeros(())
         for j in cols:
-            row = _add_up(row, _magnitude(jac, i, j))
+            row = _add_up(row, jac.magnitude(i, j))
         best = max(best, float(np.max(row)))
     return best
 

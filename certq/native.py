@@ -3,7 +3,8 @@
 certq writes a few hot loops (interval tapes, the learning step) in C when a C compiler is on
 the machine, and keeps their numpy versions as the fallback: :func:`load` returns None when
 compilation is switched off (``CERTQ_NATIVE=0``), when no compiler is found, or when it fails.
-Compiled objects are cached under ``CERTQ_CACHE`` (default ``~/.cache/certq``) by a hash of
+Every source is compiled after ``certq/rounding.h``, the one-ulp outward rounding (``up``,
+``down``) that all kernels share. Compiled objects are cached under ``CERTQ_CACHE`` (default ``~/.cache/certq``) by a hash of
 the source and flags, so each kernel is compiled once per machine.
 
 The flags keep IEEE semantics exact: no fast-math, no contraction of a*b+c into a fused
@@ -63,9 +64,11 @@ def cache_dir() -> Path:
 
 
 def load(source: str, name: str = "kernel") -> ctypes.CDLL | None:
-    """The shared library built from C ``source``, or None (see the module docstring)."""
+    """The shared library built from C ``source``, after certq/rounding.h (the one-ulp
+    rounding every kernel shares), or None (see the module docstring)."""
     if not enabled():
         return None
+    source = _prelude() + source
     key = hashlib.sha256("\0".join((source, *FLAGS, compiler() or "")).encode()).hexdigest()[:24]
     if key in _failed:
         return None
@@ -79,6 +82,11 @@ def load(source: str, name: str = "kernel") -> ctypes.CDLL | None:
                           RuntimeWarning, stacklevel=2)
             return None
     return _open(str(path))
+
+
+@lru_cache(maxsize=1)
+def _prelude() -> str:
+    return (Path(__file__).with_name("rounding.h")).read_text() + "\n"
 
 
 @lru_cache(maxsize=None)

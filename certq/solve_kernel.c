@@ -120,17 +120,6 @@ void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *bl
     }
 }
 
-/* np.nextafter(x, inf) if up, else np.nextafter(x, -inf), without the call: as integers, the
- * bit patterns of the positive floats increase with them and those of the negative ones
- * decrease. */
-static inline double step(double x, int up) {
-    if (isnan(x) || x == (up ? INFINITY : -INFINITY)) return x;
-    if (x == 0.0) return up ? 0x1p-1074 : -0x1p-1074;
-    union { double d; int64_t i; } b = { x };
-    b.i += (x > 0.0) == (up != 0) ? 1 : -1;
-    return b.d;
-}
-
 /* bellman.max_change: fold |a - b| (0 where a == b, so equal infinities too; NaN where
  * either is NaN) into the running maximum *m, a NaN staying as in np.max. */
 static inline void fold_change(double a, double b, double *m) {
@@ -161,13 +150,13 @@ void residuals(int64_t n_cells, int64_t n_in, const void *indptr, int64_t wide,
                     worst = x < worst ? x : worst;
                     best = y > best ? y : best;
                 }
-                low = step(g_low[p] + step(gamma * worst, 0), 0);
-                high = step(g_high[p] + step(gamma * best, 1), 1);
+                low = down(g_low[p] + down(gamma * worst));
+                high = up(g_high[p] + up(gamma * best));
             }
             fold_change(low < lo_term[s] ? low : lo_term[s], q_low[p], &m_low);
             fold_change(high > hi_term[s] ? high : hi_term[s], q_high[p], &m_high);
         }
     }
-    out[0] = step(m_low, 1);
-    out[1] = step(m_high, 1);
+    out[0] = up(m_low);
+    out[1] = up(m_high);
 }

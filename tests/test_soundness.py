@@ -342,20 +342,21 @@ def random_models(draw: st.DrawFn) -> tuple[Model, dict, str]:
     return model, {"cells": cells, **alphabet}, draw(st.sampled_from(certq.METHODS))
 
 
+def _random_model_is_sound(case: tuple[Model, dict, str], seed: int, samples: int) -> None:
+    model, grid, method = case
+    abst = certq.abstract(model, method=method, **grid)
+    _, msg = sweep(model, abst, samples, np.random.default_rng(seed))
+    assert not msg, msg
+
+
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(case=random_models(), seed=st.integers(0, 2**16))
 def test_random_models_are_sound(case: tuple[Model, dict, str], seed: int) -> None:
-    model, grid, method = case
-    abst = certq.abstract(model, method=method, **grid)
-    _, msg = sweep(model, abst, 3000, np.random.default_rng(seed))
-    assert not msg, msg
+    _random_model_is_sound(case, seed, 3000)
 
 
 @pytest.mark.slow
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(case=random_models(), seed=st.integers(0, 2**16))
 def test_random_models_are_sound_full_sweep(case: tuple[Model, dict, str], seed: int) -> None:
-    model, grid, method = case
-    abst = certq.abstract(model, method=method, **grid)
-    _, msg = sweep(model, abst, 5000, np.random.default_rng(seed))
-    assert not msg, msg
+    _random_model_is_sound(case, seed, 5000)
