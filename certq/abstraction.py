@@ -536,7 +536,8 @@ class Builder:
                 self.check_memory(total, limit, complete=cells_in.stop == n_cells)
             if indices.size == 0:  # room for the extrapolated total: np.empty touches no page
                 need = total * n_cells // cells_in.stop
-                indices = np.empty(max(total, need + need // 8), np.int32)
+                room = (limit if limit is not None else _default_memory_limit()) // 4
+                indices = np.empty(max(total, min(need + need // 8, room)), np.int32)
             elif total > indices.size:  # exactly what is written next: resize zero-fills
                 indices.resize(total, refcheck=False)
             write_ids(grid, ranges, starts, indices)

@@ -372,3 +372,14 @@ def test_rows_split_along_axis_1_give_the_same_relation(method: str, monkeypatch
     monkeypatch.setattr(abstraction, "_SLAB_PAIRS", 1 << 22)
     whole_rows = certq.abstract(model, **kwargs)
     assert pieces.digest == whole_rows.digest
+
+
+@pytest.mark.slow
+def test_a_relation_past_memory_is_refused_with_the_estimate_not_numpys_error() -> None:
+    """The global ball on the unicycle: the first slab extrapolates to about 48 GiB of ids.
+    The reservation stays within the memory limit, and the build is refused by certq's own
+    check once the ids built reach it (numpy used to fail first, allocating the extrapolation)."""
+    model = certq.load_model("unicycle")
+    with pytest.raises(MemoryError, match="would store at least .* over the limit"):
+        certq.abstract(model, cells=(2, 160, 300), method="lipschitz",
+                       input_values=[[0.5, 0.2], [1.0, -0.3], [0.2, 0.0]])
