@@ -10,6 +10,7 @@ this module so that they agree on what the tables mean.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -65,14 +66,29 @@ class Backup:
         self.abstraction = abst
         self.gamma = check_gamma(gamma)
         self.terminal = terminal_values(abst, self.gamma)
-        counts = np.diff(abst.indptr)
-        self._live = np.flatnonzero(counts > 0)  # pairs with successors
-        self._starts = abst.indptr[:-1][self._live].astype(np.int64)
         self._g_low = abst.g_low.reshape(-1)
         self._g_high = abst.g_high.reshape(-1)
-        self._lo_term = np.repeat(self.terminal.lo_term, abst.n_inputs)
-        self._hi_term = np.repeat(self.terminal.hi_term, abst.n_inputs)
         self._pseudo = np.array([self.terminal.v_out, 0.0])  # OUTSIDE, GOAL
+
+    # Per-pair arrays of the numpy sweep, made on first use: the games and the compiled
+    # residuals never need them, and at 1e7 pairs they are 400 MB.
+    @cached_property
+    def _live(self) -> np.ndarray:
+        """Pairs with successors."""
+        return np.flatnonzero(np.diff(self.abstraction.indptr) > 0)
+
+    @cached_property
+    def _starts(self) -> np.ndarray:
+        """Where the successors of each pair of ``_live`` start in ``indices``."""
+        return self.abstraction.indptr[:-1][self._live].astype(np.int64)
+
+    @cached_property
+    def _lo_term(self) -> np.ndarray:
+        return np.repeat(self.terminal.lo_term, self.abstraction.n_inputs)
+
+    @cached_property
+    def _hi_term(self) -> np.ndarray:
+        return np.repeat(self.terminal.hi_term, self.abstraction.n_inputs)
 
     def initial(self, init: float) -> tuple[np.ndarray, np.ndarray]:
         """The 0-th iterates: ``init`` as the Bellman part, terminal values mixed in."""

@@ -96,6 +96,14 @@ void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *bl
         int64_t n_next = 0;
         for (int64_t i = 0; i < n_frontier; i++) {
             const int64_t v = frontier[i];
+            /* The loop waits on memory at 1e7 pairs: fetch the row pointers and first records
+             * of the nodes a few places ahead. */
+            if (i + 16 < n_frontier) __builtin_prefetch(ptr + frontier[i + 16]);
+            if (i + 8 < n_frontier) {
+                const int64_t ahead = ptr[frontier[i + 8]];
+                __builtin_prefetch(block + ahead);
+                __builtin_prefetch(bits + ahead);
+            }
             for (int64_t r = ptr[v]; r < ptr[v + 1]; r++) {
                 const int64_t b = block[r];
                 uint64_t m = bits[r] & open[b];

@@ -203,6 +203,25 @@ def test_layers_of_a_hand_made_relation(monkeypatch):
         np.testing.assert_array_equal(high_cells, [2, 1])
 
 
+@pytest.mark.parametrize("name", ["gym_abst", "avoid_abst"])
+def test_records_are_the_relation_read_backwards(name, native, request):
+    """The compiled records hold each distinct (successor, pair) once, a node's in block
+    order, and pending counts each pair's distinct successors. avoid_abst has 4,551 pairs:
+    its last block of 64 is partial."""
+    abst = request.getfixturevalue(name)
+    rev = Reverse(abst.indptr, abst.indices, abst.n_cells, abst.n_inputs)
+    nodes = np.repeat(np.arange(rev.ptr.size - 1), np.diff(rev.ptr))
+    bits = np.unpackbits(rev.masks.view(np.uint8).reshape(-1, 8), axis=1,
+                         bitorder="little").astype(bool)  # little-endian words: bit i at i
+    row, offset = np.nonzero(bits)
+    pairs = rev.blocks[row].astype(np.int64) * 64 + offset
+    forward = np.unique(abst.indices.astype(np.int64) * abst.n_pairs
+                        + np.repeat(np.arange(abst.n_pairs), np.diff(abst.indptr)))
+    np.testing.assert_array_equal(nodes[row] * abst.n_pairs + pairs, forward)  # sorted
+    np.testing.assert_array_equal(rev.pending, np.bincount(forward % abst.n_pairs,
+                                                           minlength=abst.n_pairs))
+
+
 def _edited(abst, kind: str):
     """``abst`` with special cases of a sweep: pairs of non-terminal cells without successors
     (NaN Bellman parts, ``"dead"``); no reward, GOAL for OUTSIDE and goal cells for avoid cells,
