@@ -71,11 +71,11 @@ class Backup:
         self._pseudo = np.array([self.terminal.v_out, 0.0])  # OUTSIDE, GOAL
 
     # Per-pair arrays of the numpy sweep, made on first use: the games and the compiled
-    # residuals never need them, and at 1e7 pairs they are 400 MB.
+    # residuals never need them, and at 1e7 pairs they keep 320 MB.
     @cached_property
     def _live(self) -> np.ndarray:
         """Pairs with successors."""
-        return np.flatnonzero(np.diff(self.abstraction.indptr) > 0)
+        return np.flatnonzero(self.abstraction.counts > 0)
 
     @cached_property
     def _starts(self) -> np.ndarray:
@@ -84,10 +84,12 @@ class Backup:
 
     @cached_property
     def _lo_term(self) -> np.ndarray:
+        """Each cell's lower terminal value, once per pair."""
         return np.repeat(self.terminal.lo_term, self.abstraction.n_inputs)
 
     @cached_property
     def _hi_term(self) -> np.ndarray:
+        """Each cell's upper terminal value, once per pair."""
         return np.repeat(self.terminal.hi_term, self.abstraction.n_inputs)
 
     def initial(self, init: float) -> tuple[np.ndarray, np.ndarray]:

@@ -216,7 +216,7 @@ def test_records_are_the_relation_read_backwards(name, native, request):
     row, offset = np.nonzero(bits)
     pairs = rev.blocks[row].astype(np.int64) * 64 + offset
     forward = np.unique(abst.indices.astype(np.int64) * abst.n_pairs
-                        + np.repeat(np.arange(abst.n_pairs), np.diff(abst.indptr)))
+                        + np.repeat(np.arange(abst.n_pairs), abst.counts.ravel()))
     np.testing.assert_array_equal(nodes[row] * abst.n_pairs + pairs, forward)  # sorted
     np.testing.assert_array_equal(rev.pending, np.bincount(forward % abst.n_pairs,
                                                            minlength=abst.n_pairs))
