@@ -173,21 +173,42 @@ class Reverse:
     OUTSIDE and GOAL), with the layers of the two games on it. certq.reach runs the worst case
     on the relation of a fixed policy (one input per cell).
 
-    Where :func:`kernel` finds a compiler, ``solve_kernel.c`` builds and runs it as records of
-    (block of 64 pairs, bit mask), several times fewer than the entries on a grid; else numpy
-    keeps a CSR, ``pairs[ptr[v]:ptr[v + 1]]`` listing the pairs of successor v. Both give the
-    same games. Pair ids are int32: at most 2**31 - 1 pairs.
+    Two layouts; ``pending`` counts the successors of each pair in both.
+
+    * ``"entries"``, a CSR: ``pairs[ptr[v]:ptr[v + 1]]`` lists the pairs of successor v in
+      increasing order, one per entry of the relation (4 bytes each). Compiled by a counting
+      sort where :func:`kernel` finds a compiler, else by numpy's sort: the same arrays.
+    * ``"records"`` (compiled only): in ``ptr[v]:ptr[v + 1]``, records (``blocks``, ``masks``)
+      of 64 consecutive pairs and a bit per pair that lists v, 12 bytes however many of the 64
+      do, and 24 while they are built (in block order, then by node). Repeated successors count
+      once in ``pending``.
+
+    By default the kernel takes records when a sample of blocks shows more than
+    ``RECORD_ENTRIES`` entries per record, where they take less memory and fewer steps (SCOTS's
+    vehicle: 7, a cell's 49 inputs share successors), else entries (cart-pole: 2). Both give
+    the same games. Pair ids are int32: at most 2**31 - 1 pairs.
     """
 
-    def __init__(self, indptr: np.ndarray, indices: np.ndarray, n_cells: int, n_in: int) -> None:
+    RECORD_ENTRIES = 6
+    SAMPLE_BLOCKS = 4096
+
+    def __init__(self, indptr: np.ndarray, indices: np.ndarray, n_cells: int, n_in: int,
+                 layout: str | None = None) -> None:
         n_pairs, n_nodes = indptr.size - 1, n_cells + 2
         if n_pairs > np.iinfo(np.int32).max:
             raise ValueError(f"{n_pairs:,} pairs: the games index pairs with int32")
         self.n_cells, self.n_in, self.n_pairs = n_cells, n_in, n_pairs
         self._kernel = kernel()
+        if layout not in (None, "entries", "records") or \
+                (layout == "records" and self._kernel is None):
+            raise ValueError(f"layout must be 'entries', 'records' (compiled) or None, "
+                             f"got {layout!r}")
         self.ptr = np.empty(n_nodes + 1, np.int64)
+        self.pairs: np.ndarray | None = None
+        self.blocks: np.ndarray | None = None
+        self.masks: np.ndarray | None = None
         if self._kernel is None:
-            # Successors of each pair; int64, where np.subtract.at has its fast loop.
+            # Entries of each pair; int64, where np.subtract.at has its fast loop.
             self.pending = np.diff(indptr).astype(np.int64)
             # One sort of (successor, pair) keys; the low bits give the pairs back.
             bits = max(n_pairs - 1, 1).bit_length()
@@ -197,24 +218,37 @@ class Reverse:
             self.ptr[:] = np.searchsorted(keys, np.arange(n_nodes + 1, dtype=np.int64) << bits)
             self.pairs = (keys & ((1 << bits) - 1)).astype(np.int32)
             return
-        self.pending = np.empty(n_pairs, np.int32)  # distinct successors of each pair
+        relation, lib = _c_relation(indptr, indices), self._kernel
         n_blocks = -(-n_pairs // 64)
+        if layout is None:
+            counts = np.zeros(2, np.int64)
+            lib.sample(_i64(n_pairs), *relation, _i64(n_nodes),
+                       _i64(max(n_blocks // self.SAMPLE_BLOCKS, 1)),
+                       _data(np.empty(n_nodes, np.int32)), _data(counts))
+            layout = "records" if counts[1] > self.RECORD_ENTRIES * counts[0] else "entries"
+        self.pending = np.empty(n_pairs, np.int32)
+        if layout == "entries":
+            self.pairs = np.empty(indices.size, np.int32)
+            lib.entries(_i64(n_pairs), *relation, _i64(n_nodes), _data(self.ptr),
+                        _data(np.empty(n_nodes, np.int64)), _data(self.pairs),
+                        _data(self.pending))
+            return
         # At most one record per entry: the pages past the records are never touched.
         node, bits = np.empty(indices.size, np.int32), np.empty(indices.size, np.uint64)
         ends = np.empty(n_blocks, np.int64)
-        self._kernel.records.restype = ctypes.c_int64
-        n_records = self._kernel.records(
-            _i64(n_pairs), *_c_relation(indptr, indices), _i64(n_nodes),
-            _data(np.empty(n_nodes, np.uint64)), _data(np.empty(n_nodes, np.int32)),
-            _data(self.ptr), _data(self.pending), _data(node), _data(bits), _data(ends))
+        lib.records.restype = ctypes.c_int64
+        n_records = lib.records(
+            _i64(n_pairs), *relation, _i64(n_nodes), _data(np.empty(n_nodes, np.uint64)),
+            _data(np.empty(n_nodes, np.int32)), _data(self.ptr), _data(self.pending),
+            _data(node), _data(bits), _data(ends))
         self.blocks = np.empty(n_records, np.int32)
         self.masks = np.empty(n_records, np.uint64)
-        self._kernel.place(_i64(n_blocks), _i64(n_nodes), _data(self.ptr),
-                           _data(np.empty(n_nodes, np.int64)), _data(node), _data(bits),
-                           _data(ends), _data(self.blocks), _data(self.masks))
+        lib.place(_i64(n_blocks), _i64(n_nodes), _data(self.ptr),
+                  _data(np.empty(n_nodes, np.int64)), _data(node), _data(bits), _data(ends),
+                  _data(self.blocks), _data(self.masks))
 
     def of(self, nodes: np.ndarray) -> np.ndarray:
-        """Predecessor pairs of a set of nodes, concatenated (with repeats); numpy's CSR."""
+        """Predecessor pairs of a set of nodes, concatenated (with repeats)."""
         lo = self.ptr[nodes]
         return self.pairs[concat_ranges(lo, self.ptr[nodes + 1] - lo)]
 
@@ -228,7 +262,6 @@ class Reverse:
         """
         n_in = self.n_in
         solvable = np.repeat(solvable, n_in)
-        pending = self.pending.copy() if last else None
         steps = np.full(self.n_pairs, -1, np.int32)
         cell_steps = np.full(self.n_cells, -1, np.int64)
         cell_steps[start] = 0
@@ -236,13 +269,17 @@ class Reverse:
         if self._kernel is not None:
             layer = np.empty(self.n_cells + 2, np.int64)
             layer[:frontier.size] = frontier
+            on_records = self.pairs is None
             self._kernel.layers(
-                _i64(self.n_pairs), _i64(n_in), _data(self.ptr), _data(self.blocks),
-                _data(self.masks), _data(solvable.view(np.uint8)),
-                _data(np.empty(-(-self.n_pairs // 64), np.uint64)),
-                ctypes.c_void_p() if pending is None else _data(pending), _data(steps),
-                _data(cell_steps), _data(layer), _i64(frontier.size), _data(np.empty_like(layer)))
+                _i64(self.n_pairs), _i64(n_in), _data(self.ptr), _data_or_null(self.pairs),
+                _data_or_null(self.blocks), _data_or_null(self.masks),
+                _data(solvable.view(np.uint8)), _data(self.pending), _i64(last),
+                _data(np.empty(self.n_pairs if last or not on_records else 0, np.int32)),
+                _data(np.empty(-(-self.n_pairs // 64) if on_records else 0, np.uint64)),
+                _data(steps), _data(cell_steps), _data(layer), _i64(frontier.size),
+                _data(np.empty_like(layer)))
             return steps, cell_steps
+        pending = self.pending.copy() if last else None
         t = 0
         while frontier.size:
             preds = self.of(frontier)
@@ -316,6 +353,11 @@ def _data(a: np.ndarray) -> object:
     """A C pointer to a contiguous array; it holds the array, so a temporary stays alive
     through the call."""
     return a.ctypes
+
+
+def _data_or_null(a: np.ndarray | None) -> object:
+    """:func:`_data`, or a NULL pointer for None."""
+    return ctypes.c_void_p() if a is None else _data(a)
 
 
 def _i64(n: int) -> ctypes.c_int64:

@@ -17,10 +17,54 @@ static inline int64_t row(const void *indptr, int64_t wide, int64_t p) {
     return wide ? ((const int64_t *)indptr)[p] : ((const int32_t *)indptr)[p];
 }
 
-/* The reverse relation, by blocks of 64 consecutive pairs: a record (block b, mask m) in
- * ptr[v] .. ptr[v + 1] says that the pairs 64 b + i with bit i of m set list successor v.
- * The pairs of a block have neighbouring cells, hence mostly the same successors: on grid
- * abstractions there are several times fewer records than entries.
+/* The reverse relation in one of two layouts; Reverse in certq/solve.py chooses.
+ *
+ * Entries: ptr[v] .. ptr[v + 1] of pairs lists the pairs with successor v in increasing order,
+ * one per entry of the relation (a repeated successor, repeated), as numpy's sort gives them.
+ *
+ * Records, by blocks of 64 consecutive pairs: a record (block b, mask m) in ptr[v] .. ptr[v + 1]
+ * says that the pairs 64 b + i with bit i of m set list successor v. The pairs of a block have
+ * neighbouring cells, hence often the same successors; a record holds the entries of a block
+ * for one node, 12 bytes however many.
+ */
+
+/* Records and entries of every stride-th block (out[0], out[1]), a sample that estimates how
+ * many entries a record holds; last is scratch of n_nodes. */
+void sample(int64_t n_pairs, const void *indptr, int64_t wide, const int32_t *indices,
+            int64_t n_nodes, int64_t stride, int32_t *last, int64_t *out) {
+    for (int64_t v = 0; v < n_nodes; v++) last[v] = -1;
+    out[0] = out[1] = 0;
+    for (int64_t b = 0; 64 * b < n_pairs; b += stride) {
+        const int64_t lo = row(indptr, wide, 64 * b);
+        const int64_t hi = row(indptr, wide, 64 * b + 64 < n_pairs ? 64 * b + 64 : n_pairs);
+        for (int64_t e = lo; e < hi; e++) {
+            out[0] += last[indices[e]] != b;
+            last[indices[e]] = (int32_t)b;
+        }
+        out[1] += hi - lo;
+    }
+}
+
+/* The entries layout, by a counting sort: one pass counts each node's entries, one writes
+ * each pair at its node's cursor (scratch of n_nodes); pending[p] gets the entries of pair p. */
+void entries(int64_t n_pairs, const void *indptr, int64_t wide, const int32_t *indices,
+             int64_t n_nodes, int64_t *ptr, int64_t *cursor, int32_t *pairs,
+             int32_t *pending) {
+    const int64_t n_entries = row(indptr, wide, n_pairs);
+    for (int64_t v = 0; v <= n_nodes; v++) ptr[v] = 0;
+    for (int64_t e = 0; e < n_entries; e++) ptr[indices[e] + 1]++;
+    for (int64_t v = 0; v < n_nodes; v++) {
+        ptr[v + 1] += ptr[v];
+        cursor[v] = ptr[v];
+    }
+    for (int64_t p = 0; p < n_pairs; p++) {
+        const int64_t lo = row(indptr, wide, p), hi = row(indptr, wide, p + 1);
+        pending[p] = (int32_t)(hi - lo);
+        for (int64_t e = lo; e < hi; e++) pairs[cursor[indices[e]]++] = (int32_t)p;
+    }
+}
+
+/* The records layout in two steps.
  *
  * records() runs over the blocks in order and, per block, ORs each entry's bit into mask[v]
  * (scratch of n_nodes words) and lists the nodes it touched; it writes the block's records in
@@ -78,46 +122,70 @@ void place(int64_t n_blocks, int64_t n_nodes, const int64_t *ptr, int64_t *curso
     }
 }
 
-/* One game, layer by layer from the n_frontier nodes of frontier (resolved at step 0).
+/* Pair p resolved in layer t: steps[p] = t; its cell, if not resolved before, gets
+ * cell_steps = t and joins the next layer. */
+static inline void resolve(int64_t p, int64_t t, int64_t n_in, int32_t *steps,
+                           int64_t *cell_steps, int64_t *next, int64_t *n_next) {
+    steps[p] = (int32_t)t;
+    const int64_t c = p / n_in;
+    if (cell_steps[c] < 0) {
+        cell_steps[c] = t;
+        next[(*n_next)++] = c;
+    }
+}
+
+/* One game, layer by layer from the n_frontier nodes of frontier (resolved at step 0), on the
+ * entries layout (pairs) or, with pairs NULL, the records layout (block, bits).
  *
- * Only pairs with solvable[p] resolve; open (scratch, one word per block) marks those that
- * still may. With pending (its unresolved successors per pair), a pair is resolved when its
- * last successor is (the worst case); with pending NULL, when its first one is (the best
- * case). A pair resolved in layer t gets steps[p] = t; its cell, if not resolved before, gets
- * cell_steps = t and is in the next layer. steps and cell_steps hold -1 where unresolved;
- * frontier and next (scratch) have room for n_cells + 1 nodes. */
-void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *block,
-            const uint64_t *bits, const uint8_t *solvable, uint64_t *open, int32_t *pending,
+ * Only pairs with solvable[p] resolve. In the worst case (last), a pair is resolved when its
+ * last successor is: it waits for its pending count of them. In the best case, when its first
+ * one is. wait (n_pairs) and open (a word per block) are scratch: on entries, wait[p] is what p
+ * still waits for (pending, or 1 in the best case; 0 where not solvable), one read per entry;
+ * on records, open marks the pairs that still may resolve, and wait counts down pending.
+ * steps and cell_steps hold -1 where unresolved; frontier and next (scratch) have room for
+ * n_cells + 1 nodes. */
+void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *pairs,
+            const int32_t *block, const uint64_t *bits, const uint8_t *solvable,
+            const int32_t *pending, int64_t last, int32_t *wait, uint64_t *open,
             int32_t *steps, int64_t *cell_steps, int64_t *frontier, int64_t n_frontier,
             int64_t *next) {
-    for (int64_t b = 0; 64 * b < n_pairs; b++) open[b] = 0;
-    for (int64_t p = 0; p < n_pairs; p++) open[p / 64] |= (uint64_t)(solvable[p] != 0) << (p % 64);
+    if (pairs) {
+        for (int64_t p = 0; p < n_pairs; p++)
+            wait[p] = solvable[p] ? (last ? pending[p] : 1) : 0;
+    } else {
+        for (int64_t b = 0; 64 * b < n_pairs; b++) open[b] = 0;
+        for (int64_t p = 0; p < n_pairs; p++) {
+            open[p / 64] |= (uint64_t)(solvable[p] != 0) << (p % 64);
+            if (last) wait[p] = pending[p];
+        }
+    }
     for (int64_t t = 1; n_frontier > 0; t++) {
         int64_t n_next = 0;
         for (int64_t i = 0; i < n_frontier; i++) {
             const int64_t v = frontier[i];
-            /* The loop waits on memory at 1e7 pairs: fetch the row pointers and first records
-             * of the nodes a few places ahead. */
+            /* The loop waits on memory at 1e7 pairs: fetch the row pointers and first entries
+             * or records of the nodes a few places ahead. */
             if (i + 16 < n_frontier) __builtin_prefetch(ptr + frontier[i + 16]);
             if (i + 8 < n_frontier) {
                 const int64_t ahead = ptr[frontier[i + 8]];
-                __builtin_prefetch(block + ahead);
-                __builtin_prefetch(bits + ahead);
+                __builtin_prefetch(pairs ? (const void *)(pairs + ahead) : block + ahead);
+                if (!pairs) __builtin_prefetch(bits + ahead);
             }
             for (int64_t r = ptr[v]; r < ptr[v + 1]; r++) {
+                if (pairs) {
+                    const int32_t p = pairs[r];
+                    if (wait[p] != 0 && --wait[p] == 0)
+                        resolve(p, t, n_in, steps, cell_steps, next, &n_next);
+                    continue;
+                }
                 const int64_t b = block[r];
                 uint64_t m = bits[r] & open[b];
-                if (!pending) open[b] &= ~m;
+                if (!last) open[b] &= ~m;
                 while (m) {
                     const int64_t p = 64 * b + __builtin_ctzll(m);
                     m &= m - 1;
-                    if (pending && --pending[p] != 0) continue;
-                    steps[p] = (int32_t)t;
-                    const int64_t c = p / n_in;
-                    if (cell_steps[c] < 0) {
-                        cell_steps[c] = t;
-                        next[n_next++] = c;
-                    }
+                    if (!last || --wait[p] == 0)
+                        resolve(p, t, n_in, steps, cell_steps, next, &n_next);
                 }
             }
         }

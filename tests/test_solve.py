@@ -185,22 +185,79 @@ def test_native_and_numpy_games_are_identical(name, gamma, native, monkeypatch, 
 
 
 def test_layers_of_a_hand_made_relation(monkeypatch):
-    """Two cells, two inputs, OUTSIDE = 2, GOAL = 3; a repeated successor counts once. By
-    default (compiled where a compiler is found), then by numpy."""
+    """Two cells, two inputs, OUTSIDE = 2, GOAL = 3; a repeated successor counts once. On both
+    compiled layouts where a compiler is found, then by numpy."""
     indptr = np.array([0, 2, 3, 4, 6])
     indices = np.array([1, 1, 2, 3, 0, 3], np.int32)  # {1, 1}, {OUTSIDE}, {GOAL}, {0, GOAL}
     start, solvable = np.array([False, False]), np.array([True, True])
 
-    def games():
-        rev = Reverse(indptr, indices, 2, 2)
+    def games(layout=None):
+        rev = Reverse(indptr, indices, 2, 2, layout)
         return rev.layers(start, solvable, last=True), rev.layers(start, solvable, last=False)
 
-    for got in (games(), _numpy_path(monkeypatch, games)):
+    runs = [_numpy_path(monkeypatch, games)]
+    if solve_module.kernel() is not None:
+        runs += [games("entries"), games("records")]
+    for got in runs:
         (low, low_cells), (high, high_cells) = got
         np.testing.assert_array_equal(low, [2, -1, 1, 3])  # (1, 1) waits for cell 0
         np.testing.assert_array_equal(high, [2, -1, 1, 1])
         np.testing.assert_array_equal(low_cells, [2, 1])
         np.testing.assert_array_equal(high_cells, [2, 1])
+
+
+@pytest.mark.parametrize("name", ["gym_abst", "paper_abst", "avoid_abst", "goal_avoid_abst"])
+def test_both_layouts_play_numpys_games(name, native, monkeypatch, request):
+    """Both compiled layouts of the reverse relation give numpy's steps in both games."""
+    abst = request.getfixturevalue(name)
+
+    def games(layout=None):
+        rev = Reverse(abst.indptr, abst.indices, abst.n_cells, abst.n_inputs, layout)
+        return [*solve_module.worst_case(abst, rev), *solve_module._best_case(abst, rev)]
+
+    expected = _numpy_path(monkeypatch, games)
+    for layout in ("entries", "records"):
+        for got, want in zip(games(layout), expected):
+            np.testing.assert_array_equal(got, want)
+
+
+def test_the_layout_follows_the_entries_per_record(native):
+    """Records where the 64 pairs of a block share their 8 successors (64 entries a record),
+    entries where each pair has a successor of its own (1)."""
+    n = 256
+    indptr_shared = np.arange(n + 1) * 8
+    shared = (np.arange(n)[:, None] // 64 * 8 + np.arange(8)).ravel().astype(np.int32)
+    assert Reverse(indptr_shared, shared, n, 1).pairs is None
+    own = Reverse(np.arange(n + 1), np.arange(n, dtype=np.int32), n, 1)
+    assert own.blocks is None and own.pairs is not None
+
+
+def _doubled(abst):
+    """abst's relation (indptr, indices) with the first successor of every seventh pair listed
+    twice, as a hand-made relation may have it."""
+    counts = abst.counts.ravel()
+    twice = (np.arange(abst.n_pairs) % 7 == 3) & (counts > 0)
+    first = abst.indptr[:-1][twice]
+    indices = np.insert(abst.indices, first, abst.indices[first])
+    return np.concatenate([[0], np.cumsum(counts + twice)]), indices
+
+
+@pytest.mark.parametrize("name", ["gym_abst", "avoid_abst"])
+def test_entries_are_the_relation_read_backwards(name, native, monkeypatch, request):
+    """The compiled counting sort and numpy's sort give the same CSR: each entry (successor,
+    pair) once, a node's pairs in increasing order, and pending the entries of each pair."""
+    abst = request.getfixturevalue(name)
+    indptr, indices = _doubled(abst)
+    compiled = Reverse(indptr, indices, abst.n_cells, abst.n_inputs, "entries")
+    by_numpy = _numpy_path(monkeypatch, lambda: Reverse(indptr, indices, abst.n_cells,
+                                                          abst.n_inputs))
+    owner = np.repeat(np.arange(abst.n_pairs), np.diff(indptr))
+    order = np.lexsort((owner, indices))  # by successor, then pair
+    for rev in (compiled, by_numpy):
+        nodes = np.repeat(np.arange(rev.ptr.size - 1), np.diff(rev.ptr))
+        np.testing.assert_array_equal(nodes, indices[order])
+        np.testing.assert_array_equal(rev.pairs, owner[order])
+        np.testing.assert_array_equal(rev.pending, np.diff(indptr))
 
 
 @pytest.mark.parametrize("name", ["gym_abst", "avoid_abst"])
@@ -209,14 +266,15 @@ def test_records_are_the_relation_read_backwards(name, native, request):
     order, and pending counts each pair's distinct successors. avoid_abst has 4,551 pairs:
     its last block of 64 is partial."""
     abst = request.getfixturevalue(name)
-    rev = Reverse(abst.indptr, abst.indices, abst.n_cells, abst.n_inputs)
+    indptr, indices = _doubled(abst)
+    rev = Reverse(indptr, indices, abst.n_cells, abst.n_inputs, "records")
     nodes = np.repeat(np.arange(rev.ptr.size - 1), np.diff(rev.ptr))
     bits = np.unpackbits(rev.masks.view(np.uint8).reshape(-1, 8), axis=1,
                          bitorder="little").astype(bool)  # little-endian words: bit i at i
     row, offset = np.nonzero(bits)
     pairs = rev.blocks[row].astype(np.int64) * 64 + offset
-    forward = np.unique(abst.indices.astype(np.int64) * abst.n_pairs
-                        + np.repeat(np.arange(abst.n_pairs), abst.counts.ravel()))
+    forward = np.unique(indices.astype(np.int64) * abst.n_pairs
+                        + np.repeat(np.arange(abst.n_pairs), np.diff(indptr)))
     np.testing.assert_array_equal(nodes[row] * abst.n_pairs + pairs, forward)  # sorted
     np.testing.assert_array_equal(rev.pending, np.bincount(forward % abst.n_pairs,
                                                            minlength=abst.n_pairs))
