@@ -1,8 +1,9 @@
 """Build and solve time and peak memory against the number of (cell, input) pairs, 1e5 to 1e7.
 
 Three models: the gymnasium mountain car (2-D, 3 input values), SCOTS's vehicle (3-D, 49 input
-values) and a cart-pole defined here (4-D, 3 input values). Each size runs in a fresh
-subprocess, so its peak resident size (VmHWM) is that build's own: the peak of the build is
+values) and a cart-pole defined here (4-D, 3 input values). Each size runs in ``--runs`` fresh
+subprocesses (times: the least of them, the machine being shared; peaks: the largest), so its
+peak resident size (VmHWM) is that build's own: the peak of the build is
 read before the solve starts, and its increase over the peak just before ``abstract`` is
 compared with the stored relation (indptr + indices + the two reward tables). Checks: time per pair
 within 1.5x from one decade to the next (linear scaling) and peak build memory at most 1.5x the
@@ -11,7 +12,7 @@ docs/scaling.md.
 
     OMP_NUM_THREADS=1 PYTHONPATH=. python benchmarks/scaling.py [--pairs 1e5 1e6 1e7]
 
-About 5 minutes on a 2-core machine.
+About 5 minutes a run on a 2-core machine (15 with the default 3 runs).
 """
 
 from __future__ import annotations
@@ -96,23 +97,34 @@ def worker(name: str, pairs: float) -> dict:
     build_cpu = time.process_time() - t0
     build_peak = peak_rss()
     t0 = time.process_time()
-    certq.solve(abst, GAMMA)
+    sol = certq.solve(abst, GAMMA)
     solve_cpu = time.process_time() - t0
     peak = peak_rss()
     stored = abst.nbytes + abst.g_low.nbytes + abst.g_high.nbytes
     return {"model": name, "cells": list(cells), "pairs": abst.n_pairs,
             "transitions": abst.n_transitions, "build_s": build_cpu, "solve_s": solve_cpu,
-            "build_peak_over_base": build_peak - base, "peak": peak, "stored": stored}
+            "build_peak_over_base": build_peak - base, "peak": peak, "stored": stored,
+            "won": int(np.count_nonzero(sol.history["steps_low"] >= 0))}
 
 
-def measure(name: str, pairs: float) -> dict | None:
-    """Run ``worker`` in a subprocess; None (with a note) when the build is refused."""
-    run = subprocess.run([sys.executable, __file__, "--worker", name, str(pairs)],
-                         capture_output=True, text=True, check=False)
-    if run.returncode != 0:
-        print(f"  {name} at {pairs:.0e} pairs skipped: {run.stderr.strip().splitlines()[-1]}")
-        return None
-    return json.loads(run.stdout.strip().splitlines()[-1])
+def measure(name: str, pairs: float, runs: int) -> dict | None:
+    """Run ``worker`` in ``runs`` subprocesses: the least times, the largest peaks; None (with
+    a note) when the build is refused."""
+    rows = []
+    for _ in range(runs):
+        run = subprocess.run([sys.executable, __file__, "--worker", name, str(pairs)],
+                             capture_output=True, text=True, check=False)
+        if run.returncode != 0:
+            print(f"  {name} at {pairs:.0e} pairs skipped: "
+                  f"{run.stderr.strip().splitlines()[-1]}")
+            return None
+        rows.append(json.loads(run.stdout.strip().splitlines()[-1]))
+    best = dict(rows[0])
+    for key in ("build_s", "solve_s"):
+        best[key] = min(r[key] for r in rows)
+    for key in ("build_peak_over_base", "peak"):
+        best[key] = max(r[key] for r in rows)
+    return best
 
 
 def checks(rows: list[dict]) -> list[str]:
@@ -165,12 +177,13 @@ def section(rows: list[dict], notes: list[str], command: str) -> str:
     """The benchmark's section of docs/scaling.md."""
     lines = ["## Measured scaling", "", "Command:", "", "```bash", command, "```", "",
              ("| model | cells | pairs | transitions | build CPU s | us/pair | solve CPU s | "
-              "build peak MiB | stored MiB | peak/stored | process peak MiB |"),
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+              "cells won | build peak MiB | stored MiB | peak/stored | process peak MiB |"),
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(f"| {r['model']} | {' x '.join(map(str, r['cells']))} | {r['pairs']:,} | "
                      f"{r['transitions']:,} | {r['build_s']:.2f} | "
                      f"{1e6 * r['build_s'] / r['pairs']:.2f} | {r['solve_s']:.2f} | "
+                     f"{r['won']:,} | "
                      f"{r['build_peak_over_base'] / 2**20:.0f} | {r['stored'] / 2**20:.0f} | "
                      f"{r['build_peak_over_base'] / r['stored']:.2f} | {r['peak'] / 2**20:.0f} |")
     lines += ["", "![scaling](img/scaling.png)", "", "Checks:", ""]
@@ -183,6 +196,7 @@ def main() -> None:
     p.add_argument("--pairs", type=float, nargs="+", default=[1e5, 1e6, 1e7])
     p.add_argument("--models", nargs="+",
                    default=["mountain_car_gym", "scots_vehicle", "cart_pole"])
+    p.add_argument("--runs", type=int, default=3, help="fresh processes per size")
     p.add_argument("--worker", nargs=2, metavar=("MODEL", "PAIRS"), help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.worker:
@@ -191,7 +205,7 @@ def main() -> None:
     rows = []
     for name in args.models:
         for pairs in args.pairs:
-            r = measure(name, pairs)
+            r = measure(name, pairs, args.runs)
             if r is not None:
                 rows.append(r)
                 print(f"  {name}: {r['pairs']:,} pairs, build {r['build_s']:.2f} s, "
