@@ -169,7 +169,11 @@ class Backup:
 
 
 def _row_max(q: np.ndarray) -> np.ndarray:
-    """max over inputs, column by column: much faster than q.max(axis=1) for few inputs."""
+    """max over inputs: column by column for few inputs, where it is several times faster than
+    q.max(axis=1), which is faster for many (SCOTS's vehicle: 49). Both return NaN for a row
+    with a NaN."""
+    if q.shape[1] > 8:
+        return q.max(axis=1)
     out = q[:, 0].copy()
     for j in range(1, q.shape[1]):
         np.maximum(out, q[:, j], out=out)

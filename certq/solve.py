@@ -184,9 +184,10 @@ class Reverse:
       once in ``pending``.
 
     By default the kernel takes records when a sample of blocks shows more than
-    ``RECORD_ENTRIES`` entries per record, where they take less memory and fewer steps (SCOTS's
-    vehicle: 7, a cell's 49 inputs share successors), else entries (cart-pole: 2). Both give
-    the same games. Pair ids are int32: at most 2**31 - 1 pairs.
+    ``RECORD_ENTRIES`` entries per record: there their 24 bytes cost less than 4 an entry,
+    and the games walk fewer steps (SCOTS's vehicle: 7, a cell's 49 inputs share successors).
+    Else entries (cart-pole: 2). Both give the same games. Pair ids are int32: at most
+    2**31 - 1 pairs.
     """
 
     RECORD_ENTRIES = 6
@@ -270,12 +271,15 @@ class Reverse:
             layer = np.empty(self.n_cells + 2, np.int64)
             layer[:frontier.size] = frontier
             on_records = self.pairs is None
+            narrow = int(self.pending.max(initial=0)) <= np.iinfo(np.uint16).max
+            wait = np.empty(self.n_pairs if last or not on_records else 0,
+                            np.uint16 if narrow else np.int32)
             self._kernel.layers(
                 _i64(self.n_pairs), _i64(n_in), _data(self.ptr), _data_or_null(self.pairs),
                 _data_or_null(self.blocks), _data_or_null(self.masks),
-                _data(solvable.view(np.uint8)), _data(self.pending), _i64(last),
-                _data(np.empty(self.n_pairs if last or not on_records else 0, np.int32)),
-                _data(np.empty(-(-self.n_pairs // 64) if on_records else 0, np.uint64)),
+                _data(solvable.view(np.uint8)), _data(self.pending), _i64(last), _data(wait),
+                _i64(narrow), _data(np.empty(-(-self.n_pairs // 64) if on_records else 0,
+                                             np.uint64)),
                 _data(steps), _data(cell_steps), _data(layer), _i64(frontier.size),
                 _data(np.empty_like(layer)))
             return steps, cell_steps

@@ -134,30 +134,45 @@ static inline void resolve(int64_t p, int64_t t, int64_t n_in, int32_t *steps,
     }
 }
 
+/* Counter p of wait, uint16 if narrow (every count fits: half the memory the games walk at
+ * random), else int32. */
+static inline void set_wait(void *wait, int64_t narrow, int64_t p, int32_t n) {
+    if (narrow) ((uint16_t *)wait)[p] = (uint16_t)n;
+    else ((int32_t *)wait)[p] = n;
+}
+
+/* Whether entry of pair p resolves it: its counter is still positive and counts down to 0. */
+static inline int counts_down(void *wait, int64_t narrow, int64_t p) {
+    if (narrow) {
+        uint16_t *w = (uint16_t *)wait;
+        return w[p] != 0 && --w[p] == 0;
+    }
+    int32_t *w = (int32_t *)wait;
+    return w[p] != 0 && --w[p] == 0;
+}
+
 /* One game, layer by layer from the n_frontier nodes of frontier (resolved at step 0), on the
  * entries layout (pairs) or, with pairs NULL, the records layout (block, bits).
  *
  * Only pairs with solvable[p] resolve. In the worst case (last), a pair is resolved when its
  * last successor is: it waits for its pending count of them. In the best case, when its first
- * one is. wait (n_pairs) and open (a word per block) are scratch: on entries, wait[p] is what p
- * still waits for (pending, or 1 in the best case; 0 where not solvable), one read per entry;
- * on records, open marks the pairs that still may resolve, and wait counts down pending.
- * steps and cell_steps hold -1 where unresolved; frontier and next (scratch) have room for
- * n_cells + 1 nodes. */
+ * one is. wait (n_pairs counters, see set_wait) and open (a word per block) are scratch: on
+ * entries, wait[p] is what p still waits for (pending, or 1 in the best case; 0 where not
+ * solvable), one read per entry; on records, open marks the pairs that still may resolve, and
+ * in the worst case wait counts down pending. steps and cell_steps hold -1 where unresolved;
+ * frontier and next (scratch) have room for n_cells + 1 nodes. */
 void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *pairs,
             const int32_t *block, const uint64_t *bits, const uint8_t *solvable,
-            const int32_t *pending, int64_t last, int32_t *wait, uint64_t *open,
+            const int32_t *pending, int64_t last, void *wait, int64_t narrow, uint64_t *open,
             int32_t *steps, int64_t *cell_steps, int64_t *frontier, int64_t n_frontier,
             int64_t *next) {
-    if (pairs) {
+    if (pairs || last)
         for (int64_t p = 0; p < n_pairs; p++)
-            wait[p] = solvable[p] ? (last ? pending[p] : 1) : 0;
-    } else {
+            set_wait(wait, narrow, p, solvable[p] ? (last ? pending[p] : 1) : 0);
+    if (!pairs) {
         for (int64_t b = 0; 64 * b < n_pairs; b++) open[b] = 0;
-        for (int64_t p = 0; p < n_pairs; p++) {
+        for (int64_t p = 0; p < n_pairs; p++)
             open[p / 64] |= (uint64_t)(solvable[p] != 0) << (p % 64);
-            if (last) wait[p] = pending[p];
-        }
     }
     for (int64_t t = 1; n_frontier > 0; t++) {
         int64_t n_next = 0;
@@ -173,9 +188,8 @@ void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *pa
             }
             for (int64_t r = ptr[v]; r < ptr[v + 1]; r++) {
                 if (pairs) {
-                    const int32_t p = pairs[r];
-                    if (wait[p] != 0 && --wait[p] == 0)
-                        resolve(p, t, n_in, steps, cell_steps, next, &n_next);
+                    if (counts_down(wait, narrow, pairs[r]))
+                        resolve(pairs[r], t, n_in, steps, cell_steps, next, &n_next);
                     continue;
                 }
                 const int64_t b = block[r];
@@ -184,7 +198,7 @@ void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *pa
                 while (m) {
                     const int64_t p = 64 * b + __builtin_ctzll(m);
                     m &= m - 1;
-                    if (!last || --wait[p] == 0)
+                    if (!last || counts_down(wait, narrow, p))
                         resolve(p, t, n_in, steps, cell_steps, next, &n_next);
                 }
             }

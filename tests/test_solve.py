@@ -221,6 +221,26 @@ def test_both_layouts_play_numpys_games(name, native, monkeypatch, request):
             np.testing.assert_array_equal(got, want)
 
 
+@pytest.mark.parametrize("fan_out", [65_535, 65_536])
+def test_a_pair_with_more_successors_than_uint16_counts(fan_out, monkeypatch):
+    """Cell 0 lists the fan_out other cells, each of which lists GOAL: it waits for all of
+    them. The compiled games count on uint16 up to 65,535 successors a pair, on int32 above."""
+    n_cells = fan_out + 1
+    indptr = np.concatenate([[0], fan_out + np.arange(n_cells)])
+    indices = np.concatenate([np.arange(1, n_cells), np.full(fan_out, n_cells + 1)])
+    start, solvable = np.zeros(n_cells, bool), np.ones(n_cells, bool)
+
+    def worst(layout=None):
+        return Reverse(indptr, indices.astype(np.int32), n_cells, 1, layout).layers(
+            start, solvable, last=True)[0]
+
+    runs = [_numpy_path(monkeypatch, worst)]
+    if solve_module.kernel() is not None:
+        runs += [worst("entries"), worst("records")]
+    for steps in runs:
+        assert steps[0] == 2 and np.all(steps[1:] == 1)
+
+
 def test_the_layout_follows_the_entries_per_record(native):
     """Records where the 64 pairs of a block share their 8 successors (64 entries a record),
     entries where each pair has a successor of its own (1)."""
