@@ -145,11 +145,19 @@ def game_cost(backup: Backup) -> tuple[float | None, str]:
     if not live.any():
         return None, "every cell is terminal"
     dead = abst.terminal[:, None]  # masks, not copies of the live rows: cheaper
+
+    def holds(where: np.ndarray) -> bool:
+        """Whether a (n_cells, n_inputs) mask holds on every live pair; in place, as at 1e7
+        pairs each temporary is fresh memory."""
+        where |= dead
+        return bool(where.all())
+
     c = float(abst.g_low[np.argmax(live), 0])
-    if not (c < 0 and np.all((abst.g_low == c) | dead) and np.all((abst.g_high == c) | dead)):
+    if not (c < 0 and holds(abst.g_low == c) and holds(abst.g_high == c)):
         return None, ("the reward bounds are not one negative constant on every non-terminal "
                       "pair")
-    if np.any((abst.counts == 0) & ~dead):
+    has_successors = (abst.indptr[1:] != abst.indptr[:-1]).reshape(dead.size, -1)
+    if not holds(has_successors):
         return None, "some non-terminal pair has no successors"
     worst = c / (1.0 - backup.gamma)
     term = backup.terminal

@@ -375,6 +375,20 @@ def test_auto_picks_the_game_only_where_it_applies(gym_abst, vdp_abst):
         solve(vdp_abst, 0.9, method="game")
 
 
+def test_the_game_needs_successors_only_on_live_pairs(avoid_abst):
+    """Pairs of terminal cells may list no successors; a live pair without any refuses the
+    game (its Bellman part is undefined)."""
+    assert avoid_abst.terminal.any()
+    counts = np.diff(avoid_abst.indptr)
+    live = ~np.repeat(avoid_abst.terminal, avoid_abst.n_inputs)
+    bare = dataclasses.replace(
+        avoid_abst, indices=avoid_abst.indices[np.repeat(live, counts)],
+        indptr=np.concatenate([[0], np.cumsum(np.where(live, counts, 0))]))
+    assert game_cost(Backup(bare, 0.9))[0] == game_cost(Backup(avoid_abst, 0.9))[0] == -1.0
+    cost, why = game_cost(Backup(_edited(avoid_abst, "dead"), 0.9))
+    assert cost is None and why == "some non-terminal pair has no successors"
+
+
 def test_game_refused_for_other_terminal_values():
     base = load_model("mountain_car")
     model = certq.Model(base.x, base.u, base.next_state, base.state_bounds, base.input_bounds,
