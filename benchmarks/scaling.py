@@ -2,17 +2,18 @@
 
 Three models: the gymnasium mountain car (2-D, 3 input values), SCOTS's vehicle (3-D, 49 input
 values) and a cart-pole defined here (4-D, 3 input values). Each size runs in ``--runs`` fresh
-subprocesses (times: the least of them, the machine being shared; peaks: the largest), so its
-peak resident size (VmHWM) is that build's own: the peak of the build is
-read before the solve starts, and its increase over the peak just before ``abstract`` is
-compared with the stored relation (indptr + indices + the two reward tables). Checks: time per pair
-within 1.5x from one decade to the next (linear scaling) and peak build memory at most 1.5x the
-stored result at the largest size. Writes docs/img/scaling.png and its section of
-docs/scaling.md.
+subprocesses: times are the least of them (the machine is shared), peaks the largest. In its
+own process a build's peak resident size (VmHWM) is its own: it is read before the solve
+starts, and its increase over the peak just before ``abstract`` is compared with the stored
+relation (indptr + indices + the two reward tables). The table also gives the system part of
+the solve's CPU time (first touches of fresh memory) and the cells the worst-case game wins.
+Checks: time per pair within 1.5x from one decade to the next (linear scaling) and peak build
+memory at most 1.5x the stored result at the largest size. Writes docs/img/scaling.png and its
+section of docs/scaling.md.
 
     OMP_NUM_THREADS=1 PYTHONPATH=. python benchmarks/scaling.py [--pairs 1e5 1e6 1e7]
 
-About 5 minutes a run on a 2-core machine (15 with the default 3 runs).
+About 8 minutes on a 2-core machine with the default 5 runs.
 """
 
 from __future__ import annotations
@@ -96,13 +97,15 @@ def worker(name: str, pairs: float) -> dict:
     abst = certq.abstract(model, cells=cells, input_values=values, memory_limit=6 * 2**30)
     build_cpu = time.process_time() - t0
     build_peak = peak_rss()
-    t0 = time.process_time()
+    t0, sys0 = time.process_time(), resource.getrusage(resource.RUSAGE_SELF).ru_stime
     sol = certq.solve(abst, GAMMA)
     solve_cpu = time.process_time() - t0
+    solve_sys = resource.getrusage(resource.RUSAGE_SELF).ru_stime - sys0
     peak = peak_rss()
     stored = abst.nbytes + abst.g_low.nbytes + abst.g_high.nbytes
     return {"model": name, "cells": list(cells), "pairs": abst.n_pairs,
             "transitions": abst.n_transitions, "build_s": build_cpu, "solve_s": solve_cpu,
+            "solve_sys_s": solve_sys,
             "build_peak_over_base": build_peak - base, "peak": peak, "stored": stored,
             "won": int(np.count_nonzero(sol.history["steps_low"] >= 0))}
 
@@ -119,9 +122,8 @@ def measure(name: str, pairs: float, runs: int) -> dict | None:
                   f"{run.stderr.strip().splitlines()[-1]}")
             return None
         rows.append(json.loads(run.stdout.strip().splitlines()[-1]))
-    best = dict(rows[0])
-    for key in ("build_s", "solve_s"):
-        best[key] = min(r[key] for r in rows)
+    best = min(rows, key=lambda r: r["solve_s"])  # with that solve's system time
+    best["build_s"] = min(r["build_s"] for r in rows)
     for key in ("build_peak_over_base", "peak"):
         best[key] = max(r[key] for r in rows)
     return best
@@ -177,13 +179,13 @@ def section(rows: list[dict], notes: list[str], command: str) -> str:
     """The benchmark's section of docs/scaling.md."""
     lines = ["## Measured scaling", "", "Command:", "", "```bash", command, "```", "",
              ("| model | cells | pairs | transitions | build CPU s | us/pair | solve CPU s | "
-              "cells won | build peak MiB | stored MiB | peak/stored | process peak MiB |"),
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+              "of it system s | cells won | build peak MiB | stored MiB | peak/stored | process peak MiB |"),
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(f"| {r['model']} | {' x '.join(map(str, r['cells']))} | {r['pairs']:,} | "
                      f"{r['transitions']:,} | {r['build_s']:.2f} | "
                      f"{1e6 * r['build_s'] / r['pairs']:.2f} | {r['solve_s']:.2f} | "
-                     f"{r['won']:,} | "
+                     f"{r['solve_sys_s']:.2f} | {r['won']:,} | "
                      f"{r['build_peak_over_base'] / 2**20:.0f} | {r['stored'] / 2**20:.0f} | "
                      f"{r['build_peak_over_base'] / r['stored']:.2f} | {r['peak'] / 2**20:.0f} |")
     lines += ["", "![scaling](img/scaling.png)", "", "Checks:", ""]
@@ -196,7 +198,7 @@ def main() -> None:
     p.add_argument("--pairs", type=float, nargs="+", default=[1e5, 1e6, 1e7])
     p.add_argument("--models", nargs="+",
                    default=["mountain_car_gym", "scots_vehicle", "cart_pole"])
-    p.add_argument("--runs", type=int, default=3, help="fresh processes per size")
+    p.add_argument("--runs", type=int, default=5, help="fresh processes per size")
     p.add_argument("--worker", nargs=2, metavar=("MODEL", "PAIRS"), help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.worker:
