@@ -174,6 +174,17 @@ void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *pa
         for (int64_t p = 0; p < n_pairs; p++)
             open[p / 64] |= (uint64_t)(solvable[p] != 0) << (p % 64);
     }
+    /* In the worst case a pair that lists a node which never resolves (OUTSIDE, a cell neither
+     * resolved at step 0 nor solvable) never resolves either: close it now, and the layers
+     * count down none of its other successors (SCOTS's vehicle: a quarter of them). */
+    const int64_t n_cells = n_in > 0 ? n_pairs / n_in : 0;
+    for (int64_t v = 0; last && v <= n_cells; v++) {
+        if (v < n_cells && (cell_steps[v] >= 0 || solvable[v * n_in])) continue;
+        for (int64_t r = ptr[v]; r < ptr[v + 1]; r++) {
+            if (pairs) set_wait(wait, narrow, pairs[r], 0);
+            else open[block[r]] &= ~bits[r];
+        }
+    }
     for (int64_t t = 1; n_frontier > 0; t++) {
         int64_t n_next = 0;
         for (int64_t i = 0; i < n_frontier; i++) {
