@@ -383,6 +383,7 @@ def _solve_game(backup: Backup, cost: float, init: float, progress: Progress | N
     rev = Reverse(abst.indptr, abst.indices, abst.n_cells, abst.n_inputs)
     low_steps, low_cells = worst_case(abst, rev)
     high_steps, high_cells = _best_case(abst, rev)
+    del rev  # its pages, freed now, are still warm when the tables take them
     # V of each step count that occurs (the elementwise operations of steps_value on all
     # pairs, on fewer of them), and the worst value last, where step -1 reads it.
     top = int(max(low_steps.max(), high_steps.max(), 0))
