@@ -41,8 +41,8 @@ import casadi as ca
 import numpy as np
 
 from certq.grid import GOAL, OUTSIDE, Grid, InputSet, box_inside, box_meets
-from certq.inclusion import (GridBounds, bound_on_grid, differentiable_form, may_be_undefined,
-                             may_jump)
+from certq.inclusion import (GridBounds, GridTape, bounds_of, differentiable_form, grid_tape,
+                             may_be_undefined, may_jump)
 from certq.interval import down, up
 from certq.model import Model
 from certq.successors import index_ranges, write_ids
@@ -238,14 +238,31 @@ def _jacobian(model: Model, inputs_too: bool = True) -> ca.SX:
     return ca.jacobian(differentiable_form(model.next_state, z), z if inputs_too else model.x)
 
 
+@lru_cache(maxsize=64)
+def _tape(model: Model, kind: str) -> GridTape:
+    """The grid tape of the model's ``"dynamics"``, ``"reward"``, ``"jacobian"`` (in x and u)
+    or ``"jacobian x"``, once per model: making one costs milliseconds, 4 of them a slab."""
+    if kind == "dynamics":
+        return grid_tape(model.next_state, _axes(model), "dynamics")
+    if kind == "reward":
+        return grid_tape(model.reward, _axes(model), "reward")
+    return grid_tape(_jacobian(model, kind == "jacobian"), _axes(model), "dynamics Jacobian")
+
+
+@lru_cache(maxsize=16)
+def _may_jump_or_be_undefined(model: Model) -> bool:
+    """Whether the dynamics' tape has an operation that may jump or leave its domain; once per
+    model (a walk over the tape)."""
+    z = ca.vertcat(model.x, model.u)
+    return may_jump(model.next_state, z) or may_be_undefined(model.next_state, z)
+
+
 def _ball_constants(builder: "Builder"):
     """Global L_fx, L_fu (infinity norm) over the whole domain: the max of per-cell bounds."""
     model, grid, inputs = builder.model, builder.grid, builder.inputs
-    jac_expr = _jacobian(model)
     lfx = lfu = np.float64(0.0)
     for rows in builder.slabs(0, grid.shape[0]):
-        jac = bound_on_grid(jac_expr, _axes(model), rows.boxes + [(inputs.lo, inputs.hi)],
-                            "dynamics Jacobian")
+        jac = bounds_of(_tape(model, "jacobian"), rows.boxes + [(inputs.lo, inputs.hi)])
         lfx = max(lfx, np.max(_row_sum_max(jac, model.n, range(model.n))))
         lfu = max(lfu, np.max(_row_sum_max(jac, model.n, range(model.n, model.n + model.m))))
     return float(lfx), float(lfu)
@@ -257,16 +274,13 @@ def _successor_boxes(model: Model, rows: _Rows, inputs: InputSet, method: str,
 
     ``ball`` is (L_fx, L_fu, eta, mu) for the global "lipschitz" method.
     """
-    axes = _axes(model)
     boxes = rows.boxes + [(inputs.lo, inputs.hi)]
     centre_boxes = [(c[:, None], c[:, None]) for c in rows.centres] + \
         [(inputs.centres, inputs.centres)]
-    f = model.next_state
-    z = ca.vertcat(model.x, model.u)
     full = rows.shape + (inputs.size,)
     n = model.n
-    need_image = method in ("interval", "hybrid") or may_jump(f, z) or may_be_undefined(f, z)
-    image = bound_on_grid(f, axes, boxes, "dynamics") if need_image else None
+    need_image = method in ("interval", "hybrid") or _may_jump_or_be_undefined(model)
+    image = bounds_of(_tape(model, "dynamics"), boxes) if need_image else None
     undefined = np.zeros(full, bool)
     if image is not None:
         for i in range(n):
@@ -275,15 +289,15 @@ def _successor_boxes(model: Model, rows: _Rows, inputs: InputSet, method: str,
         lo_out = [image.entry(i)[0] for i in range(n)]
         hi_out = [image.entry(i)[1] for i in range(n)]
     else:
-        centre = bound_on_grid(f, axes, centre_boxes, "dynamics")
+        centre = bounds_of(_tape(model, "dynamics"), centre_boxes)
         if method == "lipschitz":
             lfx, lfu, eta, mu = ball
             r = _scaled_sum([(np.float64(lfx), np.float64(eta)), (np.float64(lfu), np.float64(mu))])
             radii = [r] * n
         else:
             # Input values have zero widths: their columns would only ever be multiplied by 0.
-            columns = n if inputs.is_finite_set else z.numel()
-            jac = bound_on_grid(_jacobian(model, columns > n), axes, boxes, "dynamics Jacobian")
+            columns = n if inputs.is_finite_set else n + model.m
+            jac = bounds_of(_tape(model, "jacobian" if columns > n else "jacobian x"), boxes)
             widths = _half_widths(rows, inputs)
             if method in ("jacobian", "hybrid"):
                 radii = [_scaled_sum([(jac.magnitude(i, j), widths[j])
@@ -552,8 +566,7 @@ class Builder:
 
 def _reward_bounds(model: Model, rows: _Rows, inputs: InputSet):
     """g_low, g_high over a slab's pairs, (cells, inputs); infinite where g may be undefined."""
-    reward = bound_on_grid(model.reward, _axes(model), rows.boxes + [(inputs.lo, inputs.hi)],
-                           "reward")
+    reward = bounds_of(_tape(model, "reward"), rows.boxes + [(inputs.lo, inputs.hi)])
     full = rows.shape + (inputs.size,)
     cells = int(np.prod(rows.shape))
     lo, hi = (np.broadcast_to(a, full).reshape(cells, inputs.size).copy()

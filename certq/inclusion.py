@@ -281,26 +281,49 @@ class GridBounds:
         return self.jump[(i, j)], self.undefined[(i, j)]
 
 
+@dataclass(frozen=True)
+class GridTape:
+    """The compiled interval tape of a matrix expression as a function of a grid's axes."""
+
+    fn: IntervalFunction
+    shape: tuple[int, int]
+
+
+def grid_tape(expr: ca.SX, axes: Sequence[ca.SX], what: str = "expression") -> GridTape:
+    """The tape that :func:`bound_on_grid` evaluates; ``axes[k]`` is a column of symbols that
+    vary together along grid axis k. Made (serialised, read and compiled) once per process for
+    each tape, but the serialisation itself costs milliseconds: a caller bounding the same
+    expression over many slabs keeps the GridTape."""
+    fn = _grid_function(ca.Function("grid", [ca.vertcat(*axes)], [ca.vec(expr)]).serialize(), what)
+    return GridTape(fn, expr.shape)
+
+
 def bound_on_grid(expr: ca.SX, axes: Sequence[ca.SX], boxes: Sequence[Pair],
                   what: str = "expression") -> GridBounds:
     """Bound every entry of ``expr`` over the product grid of per-axis boxes.
 
-    ``axes[k]`` is a column of symbols that vary together along grid axis k, and
-    ``boxes[k] = (lo, hi)`` holds their intervals, each of shape ``(K_k, len(axes[k]))``.
+    ``boxes[k] = (lo, hi)`` holds the intervals of ``axes[k]``, each of shape
+    ``(K_k, len(axes[k]))``; see :func:`grid_tape` and :func:`bounds_of`.
+    """
+    return bounds_of(grid_tape(expr, axes, what), boxes)
+
+
+def bounds_of(tape: GridTape, boxes: Sequence[Pair]) -> GridBounds:
+    """Bound every entry of a tape over the product grid of per-axis boxes.
+
     Each axis is fed as an array that is long only in its own dimension, so every node of the
     tape is evaluated over the distinct boxes of the axes it depends on, then broadcast.
     """
     grid_shape = tuple(int(np.shape(b[0])[0]) for b in boxes)
-    nd = len(axes)
-    fn = _grid_function(ca.Function("grid", [ca.vertcat(*axes)], [ca.vec(expr)]).serialize(), what)
+    nd = len(boxes)
     inputs = []
     for k, (lo, hi) in enumerate(boxes):
         shape = tuple(grid_shape[k] if i == k else 1 for i in range(nd))
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
         inputs += [(lo[:, j].reshape(shape), hi[:, j].reshape(shape)) for j in range(lo.shape[1])]
-    rows = expr.shape[0]
-    out = GridBounds({}, {}, {}, {}, expr.shape, grid_shape)
-    for (flat, _), b in zip(fn.positions, fn(inputs)):
+    rows = tape.shape[0]
+    out = GridBounds({}, {}, {}, {}, tape.shape, grid_shape)
+    for (flat, _), b in zip(tape.fn.positions, tape.fn(inputs)):
         key = (flat % rows, flat // rows)
         out.lo[key], out.hi[key], out.jump[key], out.undefined[key] = b.lo, b.hi, b.jump, b.undefined
     return out
