@@ -1,4 +1,5 @@
-/* Successor ids of a slab of pairs, written into the CSR indices (certq/successors.py).
+/* Successor ids of a slab of pairs, written into the CSR indices (certq/successors.py), and
+ * the cells their boxes meet along an axis.
  *
  * Pair p's successors are the cells of the box first[k][p] .. first[k][p] + span[k][p] - 1
  * (k over the state dimensions, dim <= 16) in C order when count[p] > 0, then OUTSIDE
@@ -30,5 +31,30 @@ void expand(int64_t n_pairs, int64_t dim, const int64_t *shape, const int64_t *f
         }
         if (out[p]) *w++ = (int32_t)n_cells;
         if (goal[p]) *w++ = (int32_t)(n_cells + 1);
+    }
+}
+
+/* Grid.index_range's cell of each key along one axis: the number of edges <= key, less one,
+ * clipped to [0, n_edges - 2], as numpy's searchsorted(edges, key, side="right") - 1 and
+ * np.clip give it (NaN sorts after every edge). The count starts from the guess of uniform
+ * edges and is then walked to the exact one, which for a uniform grid is a step or two: no
+ * binary search, whose branches the keys would mispredict. Exact for any sorted edges. */
+void locate(int64_t n, const double *edges, int64_t n_edges, const double *keys,
+            int64_t *cell) {
+    const int64_t top = n_edges - 2;
+    const double width = edges[n_edges - 1] - edges[0];
+    const double scale = width > 0 ? (double)(n_edges - 1) / width : 0.0;
+    for (int64_t i = 0; i < n; i++) {
+        const double x = keys[i], t = (x - edges[0]) * scale;
+        int64_t below;
+        if (x != x) {
+            below = n_edges;
+        } else {
+            below = !(t > 0) ? 0 : t >= (double)n_edges ? n_edges : (int64_t)t;
+            while (below > 0 && edges[below - 1] > x) below--;
+            while (below < n_edges && edges[below] <= x) below++;
+        }
+        const int64_t c = below - 1;
+        cell[i] = c < 0 ? 0 : c > top ? top : c;
     }
 }

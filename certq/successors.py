@@ -6,7 +6,8 @@ cells it meets along every axis (the partition is half-open, cells are closed: s
 the goal (or the map is undefined somewhere on the pair), and GOAL, part of it meets the goal
 beyond the state box. :func:`write_ids` writes the ids of those cells, then the markers, into
 the CSR ``indices`` array: compiled (``certq/successors.c``) when a C compiler is available,
-else by numpy, one broadcast per span shape. Both write the same entries in the same order.
+else by numpy, one broadcast per span shape. Both write the same entries in the same order;
+the cells along each axis are found by the same kernel file, or by ``Grid.index_range``.
 """
 
 from __future__ import annotations
@@ -84,7 +85,7 @@ def index_ranges(grid: Grid, state: tuple, goal: tuple | None, lo: list[np.ndarr
         c_lo = np.maximum(lo[k], s_lo[k])
         c_hi = np.minimum(hi[k], s_hi[k])
         empty |= c_lo > c_hi
-        f, last = grid.index_range(c_lo, c_hi, k)
+        f, last = _index_range(grid, c_lo, c_hi, k)
         first.append(f)
         span.append(last - f + 1)
     n_in = np.ones(live.shape, np.int64)
@@ -92,6 +93,23 @@ def index_ranges(grid: Grid, state: tuple, goal: tuple | None, lo: list[np.ndarr
         n_in *= sp
     n_in[empty | ~live] = 0
     return Ranges(first, span, n_in, leaves & live, reaches_goal & live)
+
+
+def _index_range(grid: Grid, blo: np.ndarray, bhi: np.ndarray,
+                 k: int) -> tuple[np.ndarray, np.ndarray]:
+    """``grid.index_range(blo, bhi, k)``, compiled where a C compiler is found: the same cells,
+    several times faster than numpy's searchsorted on an axis's few edges."""
+    lib = _kernel()
+    if lib is None:
+        return grid.index_range(blo, bhi, k)
+    edges = np.ascontiguousarray(grid.edges[k], float)
+    out = []
+    for keys in (blo, bhi):
+        keys = np.ascontiguousarray(keys, float)
+        cell = np.empty(keys.shape, np.int64)
+        lib.locate(keys.size, edges.ctypes.data, edges.size, keys.ctypes.data, cell.ctypes.data)
+        out.append(cell)
+    return out[0], out[1]
 
 
 def write_ids(grid: Grid, ranges: Ranges, starts: np.ndarray, indices: np.ndarray) -> None:
@@ -121,6 +139,9 @@ def _compiled() -> ctypes.CDLL | None:
         lib.expand.argtypes = [ctypes.c_int64, ctypes.c_int64] + [ctypes.c_void_p] * 8 + \
             [ctypes.c_int64]
         lib.expand.restype = None
+        lib.locate.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p,
+                               ctypes.c_void_p]
+        lib.locate.restype = None
     return lib
 
 

@@ -9,7 +9,7 @@ import pytest
 import certq
 from certq import native
 from certq.grid import Grid
-from certq.successors import Ranges, write_ids
+from certq.successors import Ranges, _index_range, write_ids
 
 needs_c = pytest.mark.skipif(not native.enabled(), reason="no C compiler for compiled kernels")
 
@@ -23,6 +23,35 @@ def _random_ranges(rng: np.random.Generator, shape: tuple[int, ...], pairs: int)
     n_in = np.prod(span, axis=0)
     n_in[rng.random(pairs) < 0.2] = 0  # terminal sources or boxes that miss the state box
     return Ranges(first, span, n_in, rng.random(pairs) < 0.3, rng.random(pairs) < 0.2)
+
+
+@needs_c
+@pytest.mark.parametrize("cells", [1, 2, 7, 51, 300])
+@pytest.mark.parametrize("skew", [1.0, 3.0, 1 / 3])
+def test_compiled_cells_along_an_axis_are_grid_index_range(cells: int, skew: float,
+                                                           monkeypatch) -> None:
+    """On every edge, one ulp either side of it, the centres, both ends of the box and beyond,
+    infinities, NaN, signed zeros and random keys: the compiled search gives
+    Grid.index_range's first and last cells. Its start is a guess for uniform edges; with
+    skewed edges (cubes or cube roots of uniform ones: guesses too low, then too high) it
+    walks further and is still exact."""
+    grid = Grid(np.array([-0.3]), np.array([2.9]), (cells,), None)
+    if skew != 1.0:
+        grid.edges[0] = -0.3 + 3.2 * np.linspace(0.0, 1.0, cells + 1) ** skew
+    e = grid.edges[0]
+    rng = np.random.default_rng(cells)
+    keys = np.concatenate([e, np.nextafter(e, -np.inf), np.nextafter(e, np.inf), e[:-1] / 2 + e[1:] / 2,
+                           [-np.inf, np.inf, np.nan, 0.0, -0.0, -5.0, 7.0],
+                           rng.uniform(-0.5, 3.1, 2000)])
+    rng.shuffle(keys)
+    lo, hi = keys[:keys.size // 2], keys[keys.size // 2:]
+    compiled = _index_range(grid, lo, hi, 0)
+    monkeypatch.setenv("CERTQ_NATIVE", "0")
+    by_numpy = _index_range(grid, lo, hi, 0)
+    for got, want, expected in zip(compiled, by_numpy, grid.index_range(lo, hi, 0)):
+        assert got.dtype == np.int64
+        np.testing.assert_array_equal(got, expected)
+        np.testing.assert_array_equal(want, expected)
 
 
 @needs_c
