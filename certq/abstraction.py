@@ -230,10 +230,9 @@ def _half_widths(rows: _Rows, inputs: InputSet) -> list[np.ndarray]:
     return out
 
 
-@lru_cache(maxsize=16)
 def _jacobian(model: Model, inputs_too: bool = True) -> ca.SX:
-    """df/d(x, u), or df/dx alone when the input cells are single values (zero widths); built
-    once per model, not once per slab."""
+    """df/d(x, u), or df/dx alone when the input cells are single values (zero widths); its
+    tape is made once per model by :func:`_tape`."""
     z = ca.vertcat(model.x, model.u)
     return ca.jacobian(differentiable_form(model.next_state, z), z if inputs_too else model.x)
 

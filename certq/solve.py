@@ -24,6 +24,7 @@ import ctypes
 import math
 import numbers
 import warnings
+from functools import cached_property
 from importlib import resources
 from typing import Callable
 
@@ -256,6 +257,11 @@ class Reverse:
                   _data(np.empty(n_nodes, np.int64)), _data(node), _data(bits), _data(ends),
                   _data(self.blocks), _data(self.masks))
 
+    @cached_property
+    def _narrow(self) -> bool:
+        """Whether every pair's pending count fits the compiled games' uint16 counters."""
+        return int(self.pending.max(initial=0)) <= np.iinfo(np.uint16).max
+
     def of(self, nodes: np.ndarray) -> np.ndarray:
         """Predecessor pairs of a set of nodes, concatenated (with repeats)."""
         lo = self.ptr[nodes]
@@ -279,14 +285,13 @@ class Reverse:
             layer = np.empty(self.n_cells + 2, np.int64)
             layer[:frontier.size] = frontier
             on_records = self.pairs is None
-            narrow = int(self.pending.max(initial=0)) <= np.iinfo(np.uint16).max
             wait = np.empty(self.n_pairs if last or not on_records else 0,
-                            np.uint16 if narrow else np.int32)
+                            np.uint16 if self._narrow else np.int32)
             self._kernel.layers(
                 _i64(self.n_pairs), _i64(n_in), _data(self.ptr), _data_or_null(self.pairs),
                 _data_or_null(self.blocks), _data_or_null(self.masks),
                 _data(solvable.view(np.uint8)), _data(self.pending), _i64(last), _data(wait),
-                _i64(narrow), _data(np.empty(-(-self.n_pairs // 64) if on_records else 0,
+                _i64(self._narrow), _data(np.empty(-(-self.n_pairs // 64) if on_records else 0,
                                              np.uint64)),
                 _data(steps), _data(cell_steps), _data(layer), _i64(frontier.size),
                 _data(np.empty_like(layer)))
