@@ -30,9 +30,9 @@ from doc_section import replace_section  # noqa: E402
 
 import certq  # noqa: E402
 from certq import native  # noqa: E402
-from certq.bellman import Backup  # noqa: E402
-from certq.catalog import load_model  # noqa: E402
-from certq.learn import kernel_available, learn  # noqa: E402
+from certq.solution.bellman import Backup  # noqa: E402
+from certq.model.catalog import load_model  # noqa: E402
+from certq.solvers.learning import kernel_available, learn  # noqa: E402
 
 CELLS = (300, 300)
 VALUES = [[-1.0], [0.0], [1.0]]

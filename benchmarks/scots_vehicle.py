@@ -32,7 +32,7 @@ from doc_section import replace_section  # noqa: E402
 from certq.models.scots_vehicle import CELLS, INPUT_VALUES, kept_transitions  # noqa: E402
 
 import certq  # noqa: E402
-from certq.reach import reach_steps  # noqa: E402
+from certq.certificate.reach import reach_steps  # noqa: E402
 
 GAMMA = 0.99
 TARGET_S = 3.0

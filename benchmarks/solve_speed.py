@@ -36,8 +36,8 @@ from certq.models.scots_vehicle import CELLS as VEHICLE_CELLS
 from certq.models.scots_vehicle import INPUT_VALUES as VEHICLE_INPUTS
 
 import certq
-from certq.catalog import load_model
-from certq.solve import solve
+from certq.model.catalog import load_model
+from certq.solvers.value_iteration import solve
 
 CELLS = [300, 300]
 VALUES = [[-1.0], [0.0], [1.0]]
@@ -151,7 +151,7 @@ def vehicle_lines(repeats: int, numpy_repeats: int) -> list[str]:
 
 
 def section(repeats: int, vi_repeats: int, vehicle_repeats: int, numpy_repeats: int) -> str:
-    if importlib.import_module("certq.solve").kernel() is None:
+    if importlib.import_module("certq.solvers.value_iteration").kernel() is None:
         raise SystemExit("no C compiler (or CERTQ_NATIVE=0): the compiled kernels are missing")
     return "\n".join([
         "## Solving",

@@ -21,7 +21,7 @@ import numpy as np
 
 import certq
 from certq import Abstraction, Model
-from certq.catalog import load_model
+from certq.model.catalog import load_model
 
 GRIDS = (40, 80, 160)
 VALUES = [[-1.0], [0.0], [1.0]]

@@ -2,6 +2,6 @@
 
 import sys
 
-from certq.cli import main
+from certq.ui.cli import main
 
 sys.exit(main())

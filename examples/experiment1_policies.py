@@ -22,8 +22,8 @@ import numpy as np
 from _common import THREE, log, parser, plt, save, write_table
 
 import certq
-from certq.controller import policy
-from certq.plots import plot_policy
+from certq.solution.controllers import policy
+from certq.certificate.plots import plot_policy
 
 GAMMA, ALPHA, EXPLORATION = 0.99, 0.4, 0.4
 X0 = np.array([-0.5, 0.0])

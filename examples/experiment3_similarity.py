@@ -4,7 +4,7 @@ rho = (cells s with argmax_a q_low(s, a) != argmax_a q_high(s, a)) / n_xi^2 on t
 mountain car, n_xi in {40, 60, ..., 160}, the input values -1, 0, 1, at the exact fixed points
 (``certq.solve``) for the ``jacobian`` and sound ``lipschitz`` abstractions. The paper gives no
 discount for this experiment; Experiment 1's gamma = 0.99 is the default (``--gamma``). Ties go
-to the first input in both tables, as in ``certq.controller.policy``. Also reported: rho over
+to the first input in both tables, as in ``certq.solution.controllers.policy``. Also reported: rho over
 the cells where the lower table has a certified input (q_low above the "never" value), where a
 policy of q_low means something.
 
@@ -19,7 +19,7 @@ import numpy as np
 from _common import THREE, log, parser, plt, save, write_table
 
 import certq
-from certq.controller import policy
+from certq.solution.controllers import policy
 
 
 def main() -> None:

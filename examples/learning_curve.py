@@ -21,9 +21,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import certq  # noqa: E402
-from certq.learn import learn  # noqa: E402
-from certq.progress import ProgressBar  # noqa: E402
-from certq.solve import solve  # noqa: E402
+from certq.solvers.learning import learn  # noqa: E402
+from certq.ui.progress import ProgressBar  # noqa: E402
+from certq.solvers.value_iteration import solve  # noqa: E402
 
 GAMMA, ALPHA, EXPLORATION = 0.5, 0.4, 0.4
 THREE = [[-1.0], [0.0], [1.0]]

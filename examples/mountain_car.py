@@ -39,7 +39,7 @@ def main() -> None:
     if importlib.util.find_spec("gymnasium") is None:
         print("gymnasium is not installed (pip install -e '.[gym]'): no episodes run")
         return
-    from certq.gym import GymPolicy, run_episodes
+    from certq.ui.gym import GymPolicy, run_episodes
 
     policy = GymPolicy(cert.solution.controller("low"))
     stats = run_episodes(policy, "MountainCar-v0", episodes=args.episodes, seed=0)

@@ -26,7 +26,7 @@ from _common import log, parser, write_table
 from certq.models.scots_vehicle import CELLS, INPUT_VALUES, kept_transitions
 
 import certq
-from certq.reach import reach_steps
+from certq.certificate.reach import reach_steps
 
 GAMMA = 0.99
 METHODS = ("jacobian", "interval", "hybrid")

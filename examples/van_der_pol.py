@@ -19,7 +19,7 @@ import numpy as np
 from _common import THREE, log, parser, write_table
 
 import certq
-from certq.plots import plot_trajectories
+from certq.certificate.plots import plot_trajectories
 
 GAMMA, ALPHA, EXPLORATION = 0.9, 0.5, 0.4
 CELLS = (80, 120)

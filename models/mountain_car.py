@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from certq.model import Model
+from certq.model.model import Model
 
 
 def build(goal_position: float = 0.6, force: float = 0.001, gravity: float = 0.0025) -> Model:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from certq.model import Model
+from certq.model.model import Model
 
 ACTIONS_TO_INPUT: tuple[float, ...] = (-1.0, 0.0, 1.0)
 """The model input for each gymnasium action: ``ACTIONS_TO_INPUT[action]``."""

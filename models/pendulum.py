@@ -24,7 +24,7 @@ import math
 
 import casadi as ca
 
-from certq.model import Model
+from certq.model.model import Model
 
 
 def build(dt: float = 0.05, substeps: int = 4, gravity: float = 9.81, length: float = 1.0,

@@ -26,10 +26,10 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
-from certq.model import Model
+from certq.model.model import Model
 
 if TYPE_CHECKING:
-    from certq.abstraction import Abstraction
+    from certq.abstraction.build import Abstraction
 
 CELLS = (51, 51, 35)
 STATE_BOUNDS = ([-0.1, -0.1, -3.5], [10.1, 10.1, 3.5])

@@ -22,7 +22,7 @@ import math
 
 import casadi as ca
 
-from certq.model import Model
+from certq.model.model import Model
 
 Rectangle = tuple[tuple[float, float], tuple[float, float]]
 

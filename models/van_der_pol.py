@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from certq.model import Model
+from certq.model.model import Model
 
 
 def build(tau: float = 0.01, zeta: float = 2.0, goal_radius: float = 0.1) -> Model:

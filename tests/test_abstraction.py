@@ -358,7 +358,7 @@ def test_sound_flag_and_progress() -> None:
 def test_rows_split_along_axis_1_give_the_same_relation(method: str, monkeypatch) -> None:
     """A row of more than twice _SLAB_PAIRS pairs is built in pieces along axis 1; the
     relation is the one built a whole row at a time."""
-    from certq import abstraction
+    from certq.abstraction import build as abstraction
 
     model = certq.load_model("unicycle")
     kwargs = dict(cells=(2, 160, 300), input_values=[[0.5, 0.2], [1.0, -0.3], [0.2, 0.0]],

@@ -13,11 +13,11 @@ import pytest
 import certq
 from lipschitz_models import clip as _clip
 from lipschitz_models import contraction, van_der_pol
-from certq.apriori import (eps_apriori, eps_corrected, paper_bound, select_discretization,
+from certq.certificate.apriori import (eps_apriori, eps_corrected, paper_bound, select_discretization,
                            successor_spread, value_lipschitz)
-from certq.lipschitz import lipschitz_constants
-from certq.solve import solve
-from certq.stability import lipschitz_recursion
+from certq.certificate.lipschitz import lipschitz_constants
+from certq.solvers.value_iteration import solve
+from certq.certificate.stability import lipschitz_recursion
 
 HORIZONS = (1, 2, 5, 10, 20, 50)
 GAMMA = 0.9

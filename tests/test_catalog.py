@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from certq.catalog import list_models, load_model
-from certq.model import Model
+from certq.model.catalog import list_models, load_model
+from certq.model.model import Model
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 BUNDLED = sorted(p.stem for p in MODELS_DIR.glob("*.py") if not p.name.startswith("_"))

@@ -13,11 +13,11 @@ import pytest
 
 import certq
 from lipschitz_models import contraction, van_der_pol
-from certq.certificate import Certificate, certify, default_cells, default_input_values
-from certq.lipschitz import lipschitz_constants
-from certq.solution import Solution
-from certq.solve import solve
-from certq.stability import recursion_limit
+from certq.certificate.pipeline import Certificate, certify, default_cells, default_input_values
+from certq.certificate.lipschitz import lipschitz_constants
+from certq.solution.tables import Solution
+from certq.solvers.value_iteration import solve
+from certq.certificate.stability import recursion_limit
 
 START = ([-0.6, 0.0], [-0.4, 0.0])
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from certq.cli import main
+from certq.ui.cli import main
 
 MODEL_FILE = '''
 import casadi as ca

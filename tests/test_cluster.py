@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import certq
-from certq.abstraction import Builder
+from certq.abstraction.build import Builder
 
 distributed = pytest.importorskip("distributed")
 

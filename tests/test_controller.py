@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 import certq
-from certq.catalog import load_model
-from certq.controller import CERTIFIED_TOLERANCE, KINDS, Controller
-from certq.simulate import BatchTrajectory, Trajectory, simulate
-from certq.solution import Solution
-from certq.solve import solve
+from certq.model.catalog import load_model
+from certq.solution.controllers import CERTIFIED_TOLERANCE, KINDS, Controller
+from certq.solution.simulation import BatchTrajectory, Trajectory, simulate
+from certq.solution.tables import Solution
+from certq.solvers.value_iteration import solve
 
 THREE = [[-1.0], [0.0], [1.0]]
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import certq
-from certq.export import compile_check, controller_c_code, controller_function
+from certq.solution.export import compile_check, controller_c_code, controller_function
 
 
 @pytest.fixture(scope="module")

@@ -22,10 +22,10 @@ import numpy as np
 import pytest
 
 import certq
-from certq.catalog import load_model
-from certq.simulate import simulate
-from certq.solution import Solution
-from certq.solve import solve
+from certq.model.catalog import load_model
+from certq.solution.simulation import simulate
+from certq.solution.tables import Solution
+from certq.solvers.value_iteration import solve
 
 gym = pytest.importorskip("gymnasium")
 

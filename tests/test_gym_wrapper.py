@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import certq
-import certq.gym
-from certq.gym import GymPolicy, mountain_car_action, run_episodes
+import certq.ui.gym
+from certq.ui.gym import GymPolicy, mountain_car_action, run_episodes
 
 gymnasium = pytest.importorskip("gymnasium")
 
@@ -31,8 +31,8 @@ def test_true_state_is_read_from_the_environment() -> None:
     obs, _ = env.reset(seed=0)
     env.unwrapped.state = np.array([-1.2, 0.0])
     assert float(np.float32(-1.2)) < -1.2  # the float32 observation lies outside the box
-    np.testing.assert_array_equal(certq.gym.true_state(np.float32([-1.2, 0.0]), env), [-1.2, 0.0])
-    np.testing.assert_array_equal(certq.gym.true_state(obs, None), obs.astype(float))
+    np.testing.assert_array_equal(certq.ui.gym.true_state(np.float32([-1.2, 0.0]), env), [-1.2, 0.0])
+    np.testing.assert_array_equal(certq.ui.gym.true_state(obs, None), obs.astype(float))
 
 
 def test_outside_the_box_is_an_error() -> None:

@@ -20,8 +20,8 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from certq import compiled
-from certq.inclusion import (SUPPORTED_OPS, Bound, IntervalFunction, UnsupportedOperation,
+from certq.inclusion import codegen as compiled
+from certq.inclusion.evaluate import (SUPPORTED_OPS, Bound, IntervalFunction, UnsupportedOperation,
                              bound_on_grid, check_supported, differentiable_form,
                              may_be_undefined, may_jump, op_name, tape_ops)
 

@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.special import erf as scipy_erf
 
-from certq import interval as iv
+from certq.inclusion import interval as iv
 
 mp.mp.dps = 60
 MAX = float(np.finfo(float).max)

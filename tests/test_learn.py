@@ -14,13 +14,13 @@ import pytest
 
 import certq
 from certq import native
-from certq.abstraction import Abstraction
-from certq.bellman import Backup
-from certq.catalog import load_model
-from certq.grid import Grid, InputSet
-from certq.learn import kernel_available, learn, learn_uniform
-from certq.progress import ProgressBar
-from certq.solve import solve
+from certq.abstraction.build import Abstraction
+from certq.solution.bellman import Backup
+from certq.model.catalog import load_model
+from certq.abstraction.grid import Grid, InputSet
+from certq.solvers.learning import kernel_available, learn, learn_uniform
+from certq.ui.progress import ProgressBar
+from certq.solvers.value_iteration import solve
 
 THREE = [[-1.0], [0.0], [1.0]]
 GAMMA = 0.5
@@ -302,7 +302,7 @@ def test_compiled_rounding_is_numpy_nextafter_and_its_reductions_are_numpy_ones(
     numpy: compiled together with a small exported wrapper."""
     if not kernel_available():
         pytest.skip("no C compiler")
-    source = resources.files("certq").joinpath("learn_kernel.c").read_text() + """
+    source = resources.files("certq.native").joinpath("learn_kernel.c").read_text() + """
 void probe(const double *x, const double *y, double *out, int64_t n) {
     for (int64_t i = 0; i < n; i++) {
         out[i] = down(x[i]); out[n + i] = up(x[i]);

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import certq
-from certq.lipschitz import lipschitz_constants
+from certq.certificate.lipschitz import lipschitz_constants
 
 
 def _linear_model(A: np.ndarray, B: np.ndarray, c: np.ndarray, d: np.ndarray) -> certq.Model:

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from certq.inclusion import SUPPORTED_OPS, UnsupportedOperation
-from certq.model import Model
+from certq.inclusion.evaluate import SUPPORTED_OPS, UnsupportedOperation
+from certq.model.model import Model
 from certq.models import pendulum
 
 X = ca.SX.sym("x", 2)

@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 
 import certq
-from certq.controller import policy
-from certq.reach import reach_steps, region_cells, region_steps
-from certq.simulate import simulate
-from certq.solve import solve
+from certq.solution.controllers import policy
+from certq.certificate.reach import reach_steps, region_cells, region_steps
+from certq.solution.simulation import simulate
+from certq.solvers.value_iteration import solve
 
 GAMMA = 0.99
 START = ([-0.6, 0.0], [-0.4, 0.0])  # gymnasium's start states
-solve_module = importlib.import_module("certq.solve")  # certq.solve is also the function
+solve_module = importlib.import_module("certq.solvers.value_iteration")  # certq.solve is also the function
 
 
 def _shift_model(shift: float, goal=([-1.0], [0.1]), avoid=()) -> certq.Model:

@@ -16,7 +16,7 @@ def model() -> certq.Model:
 
 
 def test_grid_cells_are_centred_on_scots_grid_points(model: certq.Model) -> None:
-    grid = certq.grid.Grid(*model.state_bounds, CELLS)
+    grid = certq.abstraction.grid.Grid(*model.state_bounds, CELLS)
     assert grid.size == 91_035
     np.testing.assert_allclose(grid.centres[0], np.arange(51) * 0.2, atol=1e-12)
     np.testing.assert_allclose(grid.centres[2], -3.4 + np.arange(35) * 0.2, atol=1e-12)

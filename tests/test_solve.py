@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 import certq
-from certq.bellman import Backup
-from certq.catalog import load_model
-from certq.solve import SOLVERS, Reverse, game_cost, solve, steps_value
+from certq.solution.bellman import Backup
+from certq.model.catalog import load_model
+from certq.solvers.value_iteration import SOLVERS, Reverse, game_cost, solve, steps_value
 
-solve_module = importlib.import_module("certq.solve")  # certq.solve is also the function
+solve_module = importlib.import_module("certq.solvers.value_iteration")  # certq.solve is also the function
 
 THREE = [[-1.0], [0.0], [1.0]]
 
@@ -141,7 +141,7 @@ def test_worst_case_steps_are_the_low_controllers_reach_times(name, request):
     """Cross-check with certq.reach, the worst-case layering on the closed loop of the "low"
     controller alone (one input per cell, not all of them): that controller attains the
     worst-case game's time in every cell."""
-    from certq.reach import reach_steps
+    from certq.certificate.reach import reach_steps
 
     abst = request.getfixturevalue(name)
     sol = solve(abst, 0.99)

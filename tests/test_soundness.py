@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 import certq
 from certq import Abstraction, Model
 
-from certq import catalog
+from certq.model import catalog
 
 MODEL_NAMES = [name for name, _ in catalog.list_models()]
 

@@ -8,7 +8,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from certq.stability import (
+from certq.certificate.stability import (
     LmiResult,
     lipschitz_recursion,
     paper_eq37_matrix,

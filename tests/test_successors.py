@@ -8,8 +8,8 @@ import pytest
 
 import certq
 from certq import native
-from certq.grid import Grid
-from certq.successors import Ranges, _index_range, write_ids
+from certq.abstraction.grid import Grid
+from certq.abstraction.successors import Ranges, _index_range, write_ids
 
 needs_c = pytest.mark.skipif(not native.enabled(), reason="no C compiler for compiled kernels")
 

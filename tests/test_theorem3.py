@@ -23,8 +23,8 @@ import numpy as np
 import pytest
 
 import certq
-from certq.catalog import load_model
-from certq.solve import solve
+from certq.model.catalog import load_model
+from certq.solvers.value_iteration import solve
 
 VALUES = np.array([[-1.0], [0.0], [1.0]])
 DEPTH = 6

@@ -106,26 +106,26 @@ def _resolved(spec: dict, abst) -> dict:
 
 
 def _load(spec: dict):
-    from certq.catalog import load_model
+    from certq.model import load_model
 
     return load_model(spec["model"], **spec["options"])
 
 
 def _progress(quiet: bool):
-    from certq.progress import ProgressBar
+    from certq.ui.progress import ProgressBar
 
     return None if quiet else ProgressBar
 
 
 def cmd_certify(args: argparse.Namespace) -> int:
-    import certq
+    from certq.certificate import certify
 
     spec = _run_spec(args)
     model = _load(spec)
     out = Path(args.out or Path("certificates") / model.name)
-    cert = certq.certify(model, gamma=spec["gamma"], method=spec["method"],
-                         solver=spec["solver"], horizon=spec["horizon"],
-                         progress=_progress(args.quiet), **_grid_args(spec))
+    cert = certify(model, gamma=spec["gamma"], method=spec["method"],
+                   solver=spec["solver"], horizon=spec["horizon"],
+                   progress=_progress(args.quiet), **_grid_args(spec))
     cert.save(out)
     (out / RUN_FILE).write_text(json.dumps(_resolved(spec, cert.abstraction), indent=2))
     if not args.quiet:
@@ -136,7 +136,8 @@ def cmd_certify(args: argparse.Namespace) -> int:
 
 def _reload(directory: str, quiet: bool):
     """The model, abstraction and solution of a certificate folder."""
-    import certq
+    from certq.abstraction import abstract
+    from certq.solution import Solution
 
     folder = Path(directory)
     run = folder / RUN_FILE
@@ -148,22 +149,22 @@ def _reload(directory: str, quiet: bool):
         raise UserError(f"{run} is damaged: {err}") from None
     model = _load(spec)
     bar = _progress(quiet)
-    abst = certq.abstract(model, method=spec["method"],
-                          progress=bar("abstract") if bar else None, **_grid_args(spec))
-    return model, abst, certq.Solution.load(folder / "tables.npz", abst)
+    abst = abstract(model, method=spec["method"], progress=bar("abstract") if bar else None,
+                    **_grid_args(spec))
+    return model, abst, Solution.load(folder / "tables.npz", abst)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     import numpy as np
 
-    import certq
-    from certq.plots import plot_trajectories
+    from certq.certificate.plots import plot_trajectories
+    from certq.solution import simulate
 
     model, abst, sol = _reload(args.cert_dir, args.quiet)
     x0 = np.asarray(args.x0, float)
     if x0.size != model.n:
         raise UserError(f"--x0 needs {model.n} numbers for {model.name!r}, got {x0.size}")
-    traj = certq.simulate(model, sol.controller(args.kind), x0, steps=args.steps)
+    traj = simulate(model, sol.controller(args.kind), x0, steps=args.steps)
     out = Path(args.out or Path(args.cert_dir) / f"simulation_{args.kind}.png")
     plot_trajectories(model, [traj], out, title=f"{model.name}: {args.kind} controller")
     if not args.quiet:
@@ -174,7 +175,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from certq.export import compile_check, controller_c_code, controller_function
+    from certq.solution import compile_check, controller_c_code, controller_function
 
     _, _, sol = _reload(args.cert_dir, args.quiet)
     ctrl = sol.controller(args.kind)
@@ -194,7 +195,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_models(args: argparse.Namespace) -> int:
-    from certq.catalog import list_models
+    from certq.model import list_models
 
     for name, description in list_models():
         print(f"{name:24s} {description}")

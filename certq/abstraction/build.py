@@ -40,12 +40,12 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from certq.grid import GOAL, OUTSIDE, Grid, InputSet, box_inside, box_meets
-from certq.inclusion import (GridBounds, GridTape, bounds_of, differentiable_form, grid_tape,
-                             may_be_undefined, may_jump)
-from certq.interval import down, up
+from certq._executors import executor
+from certq.abstraction.grid import GOAL, OUTSIDE, Grid, InputSet, box_inside, box_meets
+from certq.abstraction.successors import index_ranges, write_ids
+from certq.inclusion import (GridBounds, GridTape, bounds_of, differentiable_form, down,
+                             grid_tape, may_be_undefined, may_jump, up)
 from certq.model import Model
-from certq.successors import index_ranges, write_ids
 
 METHODS = ("jacobian", "interval", "hybrid", "lipschitz", "local-lipschitz")
 BASELINE_METHODS = ("centre",)
@@ -382,14 +382,15 @@ def abstract(model: Model, cells: object = None, *, eta: object = None, inputs: 
         backend: ``"numpy"`` builds in this process; ``"dask"`` builds chunks of rows on the
             workers of ``client`` (a ``distributed.Client``; by default a local cluster of two
             worker processes, closed afterwards), with the same code and the same result
-            (:mod:`certq.cluster`).
+            (:mod:`certq.backends.dask`).
     """
     if not isinstance(model, Model):
         raise TypeError(f"model must be a certq.Model, got {type(model).__name__}")
     if method not in METHODS + BASELINE_METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS + BASELINE_METHODS)}, "
                          f"got {method!r}")
-    if check_backend(backend, client) == "dask" and method == "centre":
+    elsewhere = executor(backend, client)
+    if elsewhere is not None and method == "centre":
         raise ValueError("method='centre' is built in memory only: use backend='numpy'")
     if lipschitz is not None:
         if method != "lipschitz":
@@ -420,10 +421,8 @@ def abstract(model: Model, cells: object = None, *, eta: object = None, inputs: 
     builder = Builder(model, grid, inp, method, ball)
     terminal = goal_inside | avoid_inside
     limit = memory_limit if memory_limit is not None else _default_memory_limit()
-    if backend == "dask":
-        from certq.cluster import build  # dask is optional: imported on use
-
-        piece = build(builder, terminal, limit, client, progress)
+    if elsewhere is not None:
+        piece = elsewhere.build(builder, terminal, limit, client, progress)
     else:
         piece = builder.rows(0, grid.shape[0], terminal, limit, progress)
     return Abstraction(model=model, grid=grid, inputs=inp, method=method, indptr=piece.indptr,
@@ -432,23 +431,6 @@ def abstract(model: Model, cells: object = None, *, eta: object = None, inputs: 
                        avoid_inside=avoid_inside, avoid_meets=avoid_meets,
                        lipschitz=info.get("lipschitz"),
                        build_seconds=time.perf_counter() - t0, info=info)
-
-
-BACKENDS = ("numpy", "dask")
-
-
-def check_backend(backend: object, client: object) -> str:
-    """The backend, checked with its client: for "dask", that dask is installed and ``client``
-    is a ``distributed.Client`` or None; for "numpy", that no client is given."""
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
-    if backend == "dask":
-        from certq.cluster import check_client
-
-        check_client(client)
-    elif client is not None:
-        raise ValueError("client= is only used by backend='dask'")
-    return backend
 
 
 @dataclass(frozen=True)

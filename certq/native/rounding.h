@@ -1,4 +1,4 @@
-/* One ulp of outward rounding, shared by every compiled kernel: certq/native.py puts this
+/* One ulp of outward rounding, shared by every compiled kernel: certq.native puts this
  * before each source it compiles.
  *
  * up(x) and down(x) are nextafter(x, +inf) and nextafter(x, -inf) as one step of the bit

@@ -24,7 +24,7 @@ from matplotlib.patches import Rectangle  # noqa: E402
 
 from certq.abstraction import Abstraction  # noqa: E402
 from certq.model import Model  # noqa: E402
-from certq.simulate import BatchTrajectory, Trajectory  # noqa: E402
+from certq.solution import BatchTrajectory, Trajectory  # noqa: E402
 
 DPI = 120
 _UNREACHED = "#d9d9d9"

@@ -21,7 +21,7 @@ from importlib import resources
 from pathlib import Path
 from types import ModuleType
 
-from certq.model import Model
+from certq.model.model import Model
 
 _PACKAGE = "certq.models"
 

@@ -1,9 +1,14 @@
 """Compile small C kernels at run time and load them with ctypes, with a cache on disk.
 
+This folder holds the kernels' sources: ``rounding.h`` (the outward rounding every kernel
+shares), ``interval.c`` (the interval rules that :mod:`certq.inclusion.codegen` writes tapes
+against), ``successors.c``, ``solve_kernel.c`` and ``learn_kernel.c``. Each has a numpy twin
+in the stage that uses it, and a test that the two agree bit for bit.
+
 certq writes a few hot loops (interval tapes, the learning step) in C when a C compiler is on
 the machine, and keeps their numpy versions as the fallback: :func:`load` returns None when
 compilation is switched off (``CERTQ_NATIVE=0``), when no compiler is found, or when it fails.
-Every source is compiled after ``certq/rounding.h``, the one-ulp outward rounding (``up``,
+Every source is compiled after ``certq/native/rounding.h``, the one-ulp outward rounding (``up``,
 ``down``) that all kernels share. Compiled objects are cached under ``CERTQ_CACHE`` (default ``~/.cache/certq``) by a hash of
 the source and flags, so each kernel is compiled once per machine.
 
@@ -63,8 +68,26 @@ def cache_dir() -> Path:
     return Path(root) / "native"
 
 
+def kernel(filename: str) -> ctypes.CDLL | None:
+    """The library of a kernel of this folder (``"solve_kernel.c"``), or None as :func:`load`.
+
+    Each file is read, hashed and opened once per process; the switch (``CERTQ_NATIVE``) is
+    read on every call, so :func:`disabled` takes effect at once."""
+    return _file_kernel(filename) if enabled() else None
+
+
+def read_source(filename: str) -> str:
+    """The text of a C file of this folder."""
+    return (Path(__file__).parent / filename).read_text()
+
+
+@lru_cache(maxsize=None)
+def _file_kernel(filename: str) -> ctypes.CDLL | None:
+    return load(read_source(filename), Path(filename).stem)
+
+
 def load(source: str, name: str = "kernel") -> ctypes.CDLL | None:
-    """The shared library built from C ``source``, after certq/rounding.h (the one-ulp
+    """The shared library built from C ``source``, after certq/native/rounding.h (the one-ulp
     rounding every kernel shares), or None (see the module docstring)."""
     if not enabled():
         return None
@@ -86,7 +109,7 @@ def load(source: str, name: str = "kernel") -> ctypes.CDLL | None:
 
 @lru_cache(maxsize=1)
 def _prelude() -> str:
-    return (Path(__file__).with_name("rounding.h")).read_text() + "\n"
+    return read_source("rounding.h") + "\n"
 
 
 @lru_cache(maxsize=None)

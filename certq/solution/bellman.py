@@ -15,7 +15,7 @@ from functools import cached_property
 import numpy as np
 
 from certq.abstraction import Abstraction, concat_ranges
-from certq.interval import down, up
+from certq.inclusion import down, up
 
 
 def check_gamma(gamma: object) -> float:

@@ -1,6 +1,6 @@
 """Exact solution of the two tables: value iteration, or two graph games in one pass each.
 
-``solve(abst, gamma)`` iterates the outward-rounded operators of :mod:`certq.bellman` until the
+``solve(abst, gamma)`` iterates the outward-rounded operators of :mod:`certq.solution.bellman` until the
 tables stop moving (``"vi"``), or runs ``iterations=k`` sweeps exactly: Theorem 3 holds for
 every iterate. When every live pair costs the same ``c < 0`` and leaving or entering an avoid
 box is worth ``c / (1 - gamma)`` (the default "as bad as anything"), a value is a function of a
@@ -15,7 +15,7 @@ OUTSIDE never resolves, GOAL is resolved at step 0. Both run backwards over the 
 backwards (the predecessor pairs of each successor), layer by layer: in C by
 ``solve_kernel.c`` where a compiler is found (:mod:`certq.native`), else vectorised per layer
 in numpy. Both paths give identical tables; so do the residuals' sweep, by the same kernel or
-by :meth:`certq.bellman.Backup.residuals`.
+by :meth:`certq.solution.bellman.Backup.residuals`.
 """
 
 from __future__ import annotations
@@ -31,9 +31,10 @@ from typing import Callable
 import numpy as np
 
 from certq import native
-from certq.abstraction import Abstraction, check_backend, concat_ranges
-from certq.bellman import Backup, check_gamma, max_change
+from certq._executors import executor
+from certq.abstraction import Abstraction, concat_ranges
 from certq.solution import Solution
+from certq.solution.bellman import Backup, check_gamma, max_change
 
 Progress = Callable[[int, int], None]
 SOLVERS = ("auto", "vi", "game")
@@ -59,7 +60,7 @@ def solve(abst: Abstraction, gamma: float, *, tol: float = 1e-9, iterations: int
         progress: called as ``progress(sweeps_done, total)`` after each sweep, ``total`` being
             ``iterations`` or ``max_iterations``, and once at the end as ``(done, done)``.
         backend / client: ``"dask"`` runs the value iteration (``"auto"`` or ``"vi"``) over
-            blocks of rows on the workers of ``client`` (:mod:`certq.cluster`).
+            blocks of rows on the workers of ``client`` (:mod:`certq.backends.dask`).
 
     Value iteration returns the last iterate ``q^(k)`` whose change ``|T q^(k) - q^(k)|`` was
     within ``tol``: that change is its residual, and ``iterations = k``, so the result equals
@@ -83,11 +84,11 @@ def solve(abst: Abstraction, gamma: float, *, tol: float = 1e-9, iterations: int
     init = float(init)
     if method not in SOLVERS:
         raise ValueError(f"method must be one of {', '.join(SOLVERS)}, got {method!r}")
-    if check_backend(backend, client) == "dask":
-        from certq.cluster import solve_blocks  # dask is optional: imported on use
-        return solve_blocks(abst, gamma, tol=tol, iterations=iterations, init=init,
-                            max_iterations=max_iterations, method=method, progress=progress,
-                            client=client)
+    elsewhere = executor(backend, client)
+    if elsewhere is not None:
+        return elsewhere.solve(abst, gamma, tol=tol, iterations=iterations, init=init,
+                               max_iterations=max_iterations, method=method, progress=progress,
+                               client=client)
     backup = Backup(abst, gamma)
     if method == "game" and iterations is not None:
         raise ValueError("method='game' computes the fixed point; iterations= needs method='vi' "
@@ -354,7 +355,7 @@ def _residuals(backup: Backup, q_low: np.ndarray, q_high: np.ndarray) -> tuple[f
 
 def kernel() -> ctypes.CDLL | None:
     """The compiled ``solve_kernel.c``, or None (no C compiler, or ``CERTQ_NATIVE=0``)."""
-    return native.load(resources.files("certq").joinpath("solve_kernel.c").read_text(), "solve")
+    return native.load(resources.files("certq.native").joinpath("solve_kernel.c").read_text(), "solve")
 
 
 def _c_relation(indptr: np.ndarray, indices: np.ndarray) -> tuple[object, object, object]:

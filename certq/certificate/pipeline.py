@@ -28,17 +28,14 @@ from typing import Callable
 import numpy as np
 
 from certq.abstraction import METHODS, Abstraction, abstract
-from certq.apriori import eps_corrected, paper_bound
-from certq.bellman import check_gamma
-from certq.controller import policy as refine
-from certq.learn import learn
-from certq.lipschitz import lipschitz_constants
+from certq.certificate.apriori import eps_corrected, paper_bound
+from certq.certificate.lipschitz import lipschitz_constants
+from certq.certificate.reach import reach_steps, region_steps
+from certq.certificate.stability import recursion_limit, recursion_matrix, solve_lmi
 from certq.model import Model
-from certq.reach import region_steps, reach_steps
-from certq.simulate import simulate
-from certq.solution import Solution
-from certq.solve import solve
-from certq.stability import recursion_limit, recursion_matrix, solve_lmi
+from certq.solution import Solution, policy as refine, simulate
+from certq.solution.bellman import check_gamma
+from certq.solvers import learn, solve
 
 SOLVERS = ("vi", "q-learning")
 DEFAULT_CELLS = 160_000
@@ -191,7 +188,7 @@ class Certificate:
     def save(self, directory: str | os.PathLike) -> list[Path]:
         """Write summary.txt, certificate.json, tables.npz (Solution.save), maps.npz and the
         figures into ``directory`` (created if needed); returns the paths written."""
-        from certq import plots
+        from certq.certificate import plots
 
         out = Path(directory)
         out.mkdir(parents=True, exist_ok=True)
@@ -332,7 +329,7 @@ def certify(model: Model, *, cells: object = None, eta: object = None, inputs: o
             the same everywhere: 0 is exact).
         start: a box (lo, hi) of initial states whose certified steps to the goal are reported.
         progress: a factory ``label -> callable(done, total)`` such as
-            ``certq.progress.ProgressBar``.
+            ``certq.ui.progress.ProgressBar``.
         solver_options: passed to certq.solve (whose own ``method`` stays "auto") or
             certq.learn.
     """

@@ -2,12 +2,12 @@
 
 CasADi's instruction list reuses work slots; :class:`Tape` gives every instruction its own
 node id and names its operands by node, so that both interval evaluators (numpy in
-:mod:`certq.inclusion`, C in :mod:`certq.compiled`) read the same program. While reading, it
+:mod:`certq.inclusion.evaluate`, C in :mod:`certq.inclusion.codegen`) read the same program. While reading, it
 
 * fuses CasADi's ``if_else(c, a, b)``, written ``if_else_zero(c, a) + if_else_zero(!c, b)``,
   into one selection node with operands (c, a, b), so an undecided condition costs the hull of
   the branches and nothing more;
-* turns ``sign(x**2 + c)`` with a constant c > 0, which :func:`certq.inclusion.
+* turns ``sign(x**2 + c)`` with a constant c > 0, which :func:`certq.inclusion.evaluate.
   differentiable_form` multiplies its constants by, into the exact constant 1;
 * drops nodes no output needs, and marks the nodes that depend on no input (``constant``):
   their values are the same for every box.

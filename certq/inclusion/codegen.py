@@ -1,6 +1,6 @@
 """Interval tapes compiled to C: the rules of certq/interval.c in one loop nest per axis set.
 
-:func:`evaluate` runs an :class:`certq.inclusion.IntervalFunction` on broadcasting boxes the
+:func:`evaluate` runs an :class:`certq.inclusion.evaluate.IntervalFunction` on broadcasting boxes the
 way the numpy evaluator does, node for node with the same outward-rounded rules, but compiled:
 each node depends on a set of grid axes (those of the inputs in its cone), and the nodes of
 one axis set are computed together in one C loop nest over those axes, in registers. A node
@@ -23,12 +23,12 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
-from certq import interval as iv
 from certq import native
-from certq.tape import SELECT
+from certq.inclusion import interval as iv
+from certq.inclusion.tape import SELECT
 
 if TYPE_CHECKING:
-    from certq.inclusion import IntervalFunction
+    from certq.inclusion.evaluate import IntervalFunction
 
 MIN_POINTS = 1 << 12  # below this many boxes, numpy's per-call overhead is small anyway
 _HISTORY = 4  # recent calls whose stored arrays a kernel keeps for reuse
@@ -275,7 +275,7 @@ class _Kernel:
                 a.flags.writeable = False
         kept = {k: v for k, v in values.items() if self.stage_cones[self.stage_of[k]] != self.cone}
         self._history = [(inputs, kept)] + self._history[:_HISTORY - 1]
-        from certq.inclusion import output_value
+        from certq.inclusion.evaluate import output_value
 
         out = []
         for k in tape.outputs:
@@ -329,4 +329,4 @@ def _header() -> str:
               "HALF_PI_HI": iv._HALF_PI_HI, "BIG_ANGLE": iv._BIG_ANGLE, "PI": np.pi,
               "HALF_PI": np.pi / 2, "TWO_PI": 2 * np.pi, "SLACK": iv.SLACK}
     defs = "".join(f"#define {k} ({_literal(v)})\n" for k, v in consts.items())
-    return defs + (Path(__file__).with_name("interval.c")).read_text()
+    return defs + (Path(__file__).parents[1] / "native" / "interval.c").read_text()

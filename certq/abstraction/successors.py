@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from certq import native
-from certq.grid import Grid
+from certq.abstraction.grid import Grid
 
 _CHUNK_TRANSITIONS = 1 << 22  # entries the numpy expansion writes at once
 
@@ -134,7 +134,7 @@ def write_ids(grid: Grid, ranges: Ranges, starts: np.ndarray, indices: np.ndarra
 
 @lru_cache(maxsize=1)
 def _compiled() -> ctypes.CDLL | None:
-    lib = native.load(Path(__file__).with_name("successors.c").read_text(), "successors")
+    lib = native.load((Path(__file__).parents[1] / "native" / "successors.c").read_text(), "successors")
     if lib is not None:
         lib.expand.argtypes = [ctypes.c_int64, ctypes.c_int64] + [ctypes.c_void_p] * 8 + \
             [ctypes.c_int64]

@@ -5,14 +5,14 @@ module; ``client=`` is any ``distributed.Client``, and without one a local clust
 ``LOCAL_WORKERS`` single-threaded worker processes runs for the call and is closed after it.
 
 * **Build.** A chunk is a whole number of the in-memory build's slabs of rows along axis 0.
-  Each worker builds its chunks with :meth:`certq.abstraction.Builder.rows`, the code the numpy
+  Each worker builds its chunks with :meth:`certq.abstraction.build.Builder.rows`, the code the numpy
   backend runs on all rows at once, so every number comes from the same arrays. The client
   fetches each piece as soon as it is done, so a worker holds only the chunk it builds and
   pieces not fetched yet; it writes the reward bounds in place at once, refuses a relation
   over ``memory_limit`` as soon as the pieces received exceed it, and joins the relation's
   pieces into one :class:`certq.Abstraction`, identical to the numpy backend's.
 * **Solve.** Value iteration over blocks of rows. Each block lives on one worker as a
-  :class:`certq.bellman.Backup` of its rows, whose successor ids are renumbered into its halo:
+  :class:`certq.solution.bellman.Backup` of its rows, whose successor ids are renumbered into its halo:
   the range of cells its successors reach, which a bounded reach keeps near the block's own
   rows. A sweep backs up every block with ``Backup.targets`` from the successor values of the
   previous iterate, which the worker fetches from the blocks that hold its halo; only the
@@ -43,10 +43,8 @@ except ImportError as err:
     raise ImportError("backend='dask' needs dask and distributed: pip install 'certq[dask]'") \
         from err
 
-from certq.abstraction import Abstraction, Builder, Piece, index_type
-from certq.bellman import Backup, max_change
-from certq.grid import Grid
-from certq.solution import Solution
+from certq.abstraction import Abstraction, Builder, Grid, Piece, index_type
+from certq.solution import Backup, Solution, max_change
 
 Progress = Callable[[int, int], None]
 LOCAL_WORKERS = 2
@@ -243,7 +241,7 @@ def _change(new: tuple, old: tuple) -> tuple[float, float]:
     return max_change(new[0], old[0]), max_change(new[1], old[1])
 
 
-def solve_blocks(abst: Abstraction, gamma: float, *, tol: float, iterations: int | None,
+def solve(abst: Abstraction, gamma: float, *, tol: float, iterations: int | None,
                  init: float, max_iterations: int, method: str, progress: Progress | None,
                  client: distributed.Client | None) -> Solution:
     """``solve(abst, gamma, method="vi", ...)`` over blocks of rows on the cluster.

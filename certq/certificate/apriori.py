@@ -22,14 +22,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from certq.abstraction import Abstraction, abstract
-from certq.bellman import check_gamma
-from certq.grid import Grid
-from certq.inclusion import bound_on_grid
-from certq.interval import down, up
-from certq.lipschitz import lipschitz_constants
+from certq.abstraction import Abstraction, Grid, abstract
+from certq.certificate.lipschitz import lipschitz_constants
+from certq.certificate.stability import lipschitz_recursion, recursion_limit
+from certq.inclusion import bound_on_grid, down, up
 from certq.model import Model
-from certq.stability import lipschitz_recursion, recursion_limit
+from certq.solution.bellman import check_gamma
 
 MAX_PAIRS = 10**9
 """select_discretization refuses grids of more (cell, input) pairs than this."""
@@ -63,7 +61,7 @@ def _check_horizon(horizon: object) -> int | None:
 def _check_lipschitz(lipschitz: object) -> dict:
     if not isinstance(lipschitz, dict) or not {"L_fx", "L_fu", "L_gx", "L_gu"} <= set(lipschitz):
         raise ValueError("lipschitz must be a dict with L_fx, L_fu, L_gx, L_gu "
-                         "(certq.lipschitz.lipschitz_constants)")
+                         "(certq.lipschitz_constants)")
     for k in ("L_fx", "L_fu", "L_gx", "L_gu"):
         v = lipschitz[k]
         if isinstance(v, bool) or not isinstance(v, numbers.Real) or math.isnan(v) or v < 0:
@@ -280,7 +278,7 @@ def eps_corrected(abst: Abstraction, gamma: float, horizon: int | None, *,
     Sound for every iterate computed by :func:`certq.solve` (``iterations=N`` from ``init``)
     and, for ``horizon=None``, for the fixed points, when the conditions of docs/theory.md hold;
     otherwise ``epsilon`` is inf with the reason. ``lipschitz`` defaults to
-    :func:`certq.lipschitz.lipschitz_constants` of the model (with the abstraction's input
+    :func:`certq.certificate.lipschitz.lipschitz_constants` of the model (with the abstraction's input
     values); only L_fx and L_gx enter (and L_fu, L_gu through ``L_A > 0``).
     """
     if not isinstance(abst, Abstraction):

@@ -6,7 +6,7 @@ In the infinity norm of the paper (Assumptions 1 and 2):
 * ``L_gx = sup sum_j |dg/dx_j|`` and ``L_gu = sup sum_k |dg/du_k|``;
 
 the sup over the state box times the input box. Each sup is bounded by evaluating the interval
-Jacobian (of :func:`certq.inclusion.differentiable_form`, so clipping by fmin/fmax costs the
+Jacobian (of :func:`certq.inclusion.evaluate.differentiable_form`, so clipping by fmin/fmax costs the
 hull of its branches) over every box of a moderate grid and taking the largest row sum: the
 grid's boxes cover the domain, so the maximum over them is a sound bound of the sup, and the
 mean-value inequality on the convex box turns it into a Lipschitz constant.
@@ -23,8 +23,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from certq.inclusion import GridBounds, bound_on_grid, differentiable_form
-from certq.interval import up
+from certq.inclusion import GridBounds, bound_on_grid, differentiable_form, up
 from certq.model import Model
 
 DEFAULT_BOXES = 1 << 15

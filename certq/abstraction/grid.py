@@ -14,7 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
-from certq.interval import up
+from certq.inclusion import up
 
 OUTSIDE = -1
 """Successor id and cell id for 'outside the state box' (and for points that are not real)."""

@@ -18,7 +18,7 @@ Cells partly in the goal get the T of their other points (the goal points need 0
 is a property of the graph and the policy only: it holds whatever the reward, the solver or the
 tables were; the reward decides only whether the policy tries to reach the goal.
 
-T is the worst-case game of :mod:`certq.solve` (``worst_case``) on this graph, one input per
+T is the worst-case game of :mod:`certq.solvers.value_iteration` (``worst_case``) on this graph, one input per
 cell, by its backward layering: a cell is resolved at layer t when the last successor of its
 chosen pair was resolved at layer t - 1; cells never resolved keep inf. The layers are the
 longest paths, so no cell is visited more than once.
@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from certq.abstraction import Abstraction, concat_ranges
-from certq.solve import Reverse, worst_case
+from certq.solvers import Reverse, worst_case
 
 
 def reach_steps(abst: Abstraction, policy: np.ndarray) -> np.ndarray:

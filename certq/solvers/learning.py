@@ -6,7 +6,7 @@ table is backed up with g_low. certq uses the standard rule with g_high for the 
     q_low(s, a)  <- q_low(s, a)  + alpha (target_low(s, a)  - q_low(s, a))
     q_high(s, a) <- q_high(s, a) + alpha (target_high(s, a) - q_high(s, a))
 
-where the targets are the Bellman backups of :meth:`certq.bellman.Backup.targets`: every
+where the targets are the Bellman backups of :meth:`certq.solution.bellman.Backup.targets`: every
 successor of the pair is observed, the lower table takes the least successor value and g_low,
 the upper table the greatest and g_high, and terminal values are mixed in as in value iteration.
 The targets are deterministic (no sampling noise), so a constant ``alpha`` converges to the
@@ -38,10 +38,10 @@ import numpy as np
 
 from certq import native
 from certq.abstraction import METHODS, Abstraction, abstract
-from certq.bellman import Backup, check_gamma
-from certq.interval import down, up
+from certq.inclusion import down, up
 from certq.model import Model
 from certq.solution import Solution
+from certq.solution.bellman import Backup, check_gamma
 
 Progress = Callable[[int, int], None]
 BEHAVIOURS = ("low", "high")
@@ -393,7 +393,7 @@ def _aligned(n: int, dtype: np.dtype, align: int = 64) -> np.ndarray:
 
 def _kernel() -> ctypes.CDLL | None:
     """The compiled learning step, or None (no compiler, or CERTQ_NATIVE=0)."""
-    source = resources.files("certq").joinpath("learn_kernel.c").read_text()
+    source = resources.files("certq.native").joinpath("learn_kernel.c").read_text()
     return native.load(source, "learn")
 
 

@@ -1,11 +1,11 @@
 """Verified inclusion functions: interval evaluation of a CasADi SX tape over many boxes at once.
 
 :class:`IntervalFunction` reads the instruction list of an SX ``casadi.Function`` once into
-single-assignment nodes (:mod:`certq.tape`, which also fuses CasADi's two ``if_else_zero``
+single-assignment nodes (:mod:`certq.inclusion.tape`, which also fuses CasADi's two ``if_else_zero``
 halves into one selection, so an undecided condition costs the hull of the two branches and
-nothing more) and applies the outward-rounded rules of :mod:`certq.interval` to numpy arrays
+nothing more) and applies the outward-rounded rules of :mod:`certq.inclusion.interval` to numpy arrays
 holding one entry per box, so that a whole grid is bounded in one pass. Large calls go to the
-same rules compiled to C (:mod:`certq.compiled`) when a C compiler is available.
+same rules compiled to C (:mod:`certq.inclusion.codegen`) when a C compiler is available.
 """
 
 from __future__ import annotations
@@ -17,9 +17,8 @@ from typing import Callable, Sequence
 import casadi as ca
 import numpy as np
 
-from certq import compiled
-from certq import interval as iv
-from certq.tape import SELECT, Node, Tape
+from certq.inclusion import codegen as compiled, interval as iv
+from certq.inclusion.tape import SELECT, Node, Tape
 
 Pair = iv.Pair
 
@@ -112,8 +111,8 @@ class IntervalFunction:
     the output; ``positions`` holds their (row, column).
 
     ``backend`` chooses the evaluator: ``"numpy"``, ``"c"`` (the tape compiled to C by
-    :mod:`certq.compiled`; an error if no C compiler is available) or ``"auto"``, C for calls
-    with at least :data:`certq.compiled.MIN_POINTS` boxes when a compiler is available.
+    :mod:`certq.inclusion.codegen`; an error if no C compiler is available) or ``"auto"``, C for calls
+    with at least :data:`certq.inclusion.codegen.MIN_POINTS` boxes when a compiler is available.
     Both apply the same outward-rounded rules.
     """
 
@@ -215,7 +214,7 @@ def _branch_flags(c: tuple, a: tuple, b: tuple) -> iv.Flags:
     """Flags of c ? a : b from (lo, hi, jump, undefined) operands.
 
     A branch's jumps and domain escapes count only on boxes where it may be taken, so that
-    ``if_else(x > 0, log(x), 0)`` is defined everywhere; :func:`certq.interval.select` adds the
+    ``if_else(x > 0, log(x), 0)`` is defined everywhere; :func:`certq.inclusion.interval.select` adds the
     jump of an undecided condition.
     """
     may_a, may_b = ~iv.zero(c[:2]), ~iv.nonzero(c[:2])

@@ -11,9 +11,10 @@ from functools import cached_property
 
 import numpy as np
 
+from certq._version import VERSION
 from certq.abstraction import Abstraction
-from certq.bellman import Backup, sound_shift
-from certq.controller import Controller, policy
+from certq.solution.bellman import Backup, sound_shift
+from certq.solution.controllers import Controller, policy
 
 FORMAT = "certq-solution"
 FORMAT_VERSION = 1
@@ -72,17 +73,15 @@ class Solution:
         return sound_shift(self.q_high, self.residual_high, self.gamma, "high")
 
     def controller(self, kind: str = "low") -> Controller:
-        """The refined state feedback of one of ``certq.controller.KINDS``; "low" (argmax of
+        """The refined state feedback of one of ``certq.solution.controllers.KINDS``; "low" (argmax of
         q_low) is the one the reach certificate speaks of."""
         return Controller(self.abstraction, policy(self.q_low, self.q_high, kind), kind)
 
     # -------------------------------------------------------------------- files
     def _metadata(self) -> dict:
-        from certq import __version__
-
         abst = self.abstraction
         return {
-            "format": FORMAT, "format_version": FORMAT_VERSION, "certq_version": __version__,
+            "format": FORMAT, "format_version": FORMAT_VERSION, "certq_version": VERSION,
             "model": abst.model.name, "cells": list(abst.grid.shape),
             "state_bounds": [abst.grid.lo.tolist(), abst.grid.hi.tolist()],
             "inputs": [abst.inputs.lo.tolist(), abst.inputs.hi.tolist()],

@@ -1,0 +1,10 @@
+"""Stage 3, the model: a system written in CasADi, checked, and the bundled catalog.
+
+Uses: certq.inclusion (a model's tapes must be boundable, and it bounds its own goal and
+reward tapes).
+"""
+
+from certq.model.catalog import list_models, load_model
+from certq.model.model import Model
+
+__all__ = ["Model", "list_models", "load_model"]
