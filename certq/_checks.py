@@ -1,0 +1,95 @@
+"""The argument checks every stage shares, written once so that they agree.
+
+Each check raises a one-line error that names the argument and what it got, before any work
+starts, and returns the value in the type the caller computes with. Booleans are refused where
+a number is expected: ``True`` is an int to Python, never a count or a discount to a user.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import warnings
+from typing import Callable, TypeVar
+
+Progress = Callable[[int, int], None]
+"""``progress(done, total)``: what long calls report to (``certq.ui.progress.ProgressBar``)."""
+
+T = TypeVar("T")
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def check_gamma(gamma: object, *, allow_one: bool = False) -> float:
+    """A discount in (0, 1): the Bellman operators contract only then (Theorem 2). The
+    stability recursion and its LMI also speak of gamma = 1 (``allow_one``)."""
+    top = "1]" if allow_one else "1)"
+    if not _is_real(gamma) or not (0.0 < float(gamma) < 1.0 or (allow_one and gamma == 1)):
+        raise ValueError(f"gamma must be a number in (0, {top}, got {gamma!r}")
+    return float(gamma)
+
+
+def check_count(value: object, name: str, least: int = 0) -> int:
+    """An integer >= ``least``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < least:
+        raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
+    return int(value)
+
+
+def check_horizon(horizon: object, least: int = 0) -> int | None:
+    """None (the fixed point) or a number of Bellman sweeps >= ``least``."""
+    if horizon is None:
+        return None
+    if isinstance(horizon, bool) or not isinstance(horizon, numbers.Integral) or horizon < least:
+        raise ValueError(f"horizon must be an integer >= {least} or None, got {horizon!r}")
+    return int(horizon)
+
+
+def check_real(value: object, name: str, *, finite: bool = False, least: float | None = None,
+               positive: bool = False) -> float:
+    """A real number; optionally finite, >= ``least``, or > 0."""
+    ok = _is_real(value) and not math.isnan(value)
+    ok = ok and not (finite and not math.isfinite(value))
+    ok = ok and not (least is not None and value < least) and not (positive and value <= 0)
+    if not ok:
+        what = "a positive" if positive else "a"
+        what += " finite" if finite else ""
+        what += f" number >= {least:g}" if least is not None else " number"
+        raise ValueError(f"{name} must be {what}, got {value!r}")
+    return float(value)
+
+
+def check_lipschitz(**constants: object) -> dict[str, float]:
+    """Lipschitz constants: each a number >= 0 or inf (never nan)."""
+    for name, value in constants.items():
+        if not _is_real(value) or math.isnan(value) or value < 0:
+            raise ValueError(f"{name} must be a nonnegative number or inf, got {value!r}")
+    return {name: float(value) for name, value in constants.items()}
+
+
+def check_instance(value: object, kind: type[T], name: str) -> T:
+    """``value`` as a ``kind``, or a TypeError that names the public class expected."""
+    if not isinstance(value, kind):
+        raise TypeError(f"{name} must be a certq.{kind.__name__}, got {type(value).__name__}")
+    return value
+
+
+def check_choice(value: object, name: str, choices: tuple[str, ...], note: str = "") -> str:
+    """One of ``choices``; ``note`` follows the list in the message (what they have in common)."""
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {', '.join(choices)}{note}, got {value!r}")
+    return value  # type: ignore[return-value]
+
+
+def renamed(new_value: object, old_value: object, new: str, old: str, default: object) -> object:
+    """A keyword given by its new name, or by its old one with a DeprecationWarning (the old
+    name is kept for one release); ``default`` when neither is given, an error for both."""
+    if old_value is None:
+        return default if new_value is None else new_value
+    if new_value is not None:
+        raise TypeError(f"give {new}= only: {old}= is its deprecated name")
+    warnings.warn(f"{old}= is deprecated, use {new}= (the same values)", DeprecationWarning,
+                  stacklevel=3)
+    return old_value
