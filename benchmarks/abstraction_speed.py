@@ -38,11 +38,10 @@ from doc_section import replace_section  # noqa: E402
 import certq  # noqa: E402
 from certq import Abstraction, Model  # noqa: E402
 from certq.model.catalog import load_model  # noqa: E402
-from certq.inclusion.evaluate import (IntervalFunction, differentiable_form, may_be_undefined,  # noqa: E402
-                             may_jump)
+from certq.inclusion import (IntervalFunction, differentiable_form, down,  # noqa: E402
+                             may_be_undefined, may_jump, up)
 from certq.inclusion import interval as iv  # noqa: E402
 from certq import native  # noqa: E402
-from certq.inclusion.interval import down, up  # noqa: E402
 
 CELLS = (300, 300)
 VALUES = [[-1.0], [0.0], [1.0]]

@@ -15,10 +15,10 @@ import pstats
 import certq
 
 STAGES = {
-    "abstraction.py:_successor_boxes": "successor boxes, all told",
+    "enclosures.py:successor_boxes": "successor boxes, all told",
     "compiled.py:__call__": "interval tapes, compiled (image, centre, Jacobian)",
     "inclusion.py:output_value": "NaN check of tape outputs",
-    "abstraction.py:_scaled_sum": "radii (Jacobian magnitudes times half-widths)",
+    "enclosures.py:_scaled_sum": "radii (Jacobian magnitudes times half-widths)",
     "successors.py:index_ranges": "index ranges of the successor boxes",
     "successors.py:write_ids": "successor ids (compiled)",
 }

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import warnings
 from typing import Callable
 
 import casadi as ca
@@ -124,14 +125,14 @@ def test_input_of_looks_up_input_cells() -> None:
 
 
 # -------------------------------------------------------------------------- arguments
-def test_eta_and_mu_give_the_documented_counts() -> None:
+def test_widths_and_input_widths_give_the_documented_counts() -> None:
     """The widest cells that fit a whole number of times and are no wider than asked."""
     model = mountain_car()
-    abst = certq.abstract(model, eta=(1.8 / 40, 0.14 / 40), mu=0.5)
+    abst = certq.abstract(model, widths=(1.8 / 40, 0.14 / 40), input_widths=0.5)
     assert (abst.n_cells, abst.n_inputs) == (1600, 4)
     ex, ev = edges(abst)
     assert (ex.size, ev.size) == (41, 41)
-    abst = certq.abstract(model, eta=0.05, mu=0.3)
+    abst = certq.abstract(model, widths=0.05, input_widths=0.3)
     ex, ev = edges(abst)
     assert (ex.size - 1, ev.size - 1, abst.n_inputs) == (36, 3, 7)  # ceil(1.8/.05), ceil(.14/.05)
     assert np.all(np.diff(ex) <= 0.05 * (1 + 1e-12)) and np.all(np.diff(ev) <= 0.05)
@@ -139,27 +140,73 @@ def test_eta_and_mu_give_the_documented_counts() -> None:
     assert np.all(hi - lo <= 0.3) and lo[0, 0] == -1.0 and hi[-1, 0] == 1.0
 
 
+RENAMED = [
+    ({"widths": (1.8 / 40, 0.14 / 40), "input_widths": 0.5},
+     {"eta": (1.8 / 40, 0.14 / 40), "mu": 0.5}),
+    ({"cells": (20, 16), "input_values": VALUES, "enclosure": "interval"},
+     {"cells": (20, 16), "input_values": VALUES, "method": "interval"}),
+    ({"widths": 0.1, "inputs": (3,), "enclosure": "lipschitz"},
+     {"eta": 0.1, "inputs": (3,), "method": "lipschitz"}),
+]
+
+
+@pytest.mark.parametrize("new, old", RENAMED, ids=["widths", "enclosure", "all-three"])
+def test_deprecated_names_warn_and_build_the_same_abstraction(new: dict, old: dict) -> None:
+    """eta=, mu= and method= still work for one release: a DeprecationWarning for each, at
+    the caller's line, and the abstraction of the new names to the bit."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the new names warn of nothing
+        current = certq.abstract(mountain_car(), **new)
+    with pytest.warns(DeprecationWarning) as caught:
+        deprecated = certq.abstract(mountain_car(), **old)
+    assert sorted(str(w.message).split("=")[0] for w in caught) == sorted(old.keys() - new.keys())
+    assert all(w.filename == __file__ for w in caught)
+    for name in ("indptr", "indices", "g_low", "g_high", "goal_inside", "goal_meets",
+                 "avoid_inside", "avoid_meets"):
+        a, b = getattr(current, name), getattr(deprecated, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b), name
+    assert [e.tobytes() for e in current.grid.edges] == \
+        [e.tobytes() for e in deprecated.grid.edges]
+    assert np.array_equal(current.inputs.lo, deprecated.inputs.lo)
+    assert np.array_equal(current.inputs.hi, deprecated.inputs.hi)
+    assert (current.digest, current.method, current.lipschitz, current.info) == \
+        (deprecated.digest, deprecated.method, deprecated.lipschitz, deprecated.info)
+    assert current.enclosure == current.method == new.get("enclosure", "jacobian")
+
+
+@pytest.mark.parametrize("both", [{"widths": 0.1, "eta": 0.1}, {"input_widths": 0.5, "mu": 0.5},
+                                  {"enclosure": "interval", "method": "interval"}])
+def test_a_keyword_by_both_names_is_refused(both: dict) -> None:
+    new = next(k for k in both if k not in ("eta", "mu", "method"))
+    with pytest.raises(TypeError, match=f"give {new}= only"):
+        certq.abstract(mountain_car(), **{"cells": (4, 4), "input_values": VALUES, **both})
+
+
 BAD_ARGUMENTS = [
-    ({"method": "ball"}, ValueError, r"method must be one of jacobian, interval"),
-    ({"method": None}, ValueError, r"method must be one of"),
-    ({"cells": (4, 4), "eta": 0.1}, ValueError, r"exactly one of cells= and eta="),
-    ({"cells": None}, ValueError, r"exactly one of cells= and eta="),
+    ({"enclosure": "ball"}, ValueError, r"enclosure must be one of jacobian, interval"),
+    ({"enclosure": 3}, ValueError, r"enclosure must be one of"),
+    ({"cells": (4, 4), "widths": 0.1}, ValueError, r"exactly one of cells= and widths="),
+    ({"cells": None}, ValueError, r"exactly one of cells= and widths="),
     ({"cells": (4, 4, 4)}, ValueError, r"cells must be 2 positive integers"),
     ({"cells": (4.5, 4)}, ValueError, r"cells must be 2 positive integers"),
     ({"cells": (0, 4)}, ValueError, r"cells must be 2 positive integers"),
-    ({"cells": None, "eta": (0.1, -1.0)}, ValueError, r"eta must be 2 positive finite widths"),
-    ({"cells": None, "eta": (0.1, np.inf)}, ValueError, r"eta must be 2 positive finite"),
-    ({"inputs": (3,)}, ValueError, r"exactly one of inputs=, mu= and input_values="),
-    ({"input_values": None}, ValueError, r"exactly one of inputs=, mu= and input_values="),
+    ({"cells": None, "widths": (0.1, -1.0)}, ValueError, r"widths must be 2 positive finite"),
+    ({"cells": None, "widths": (0.1, np.inf)}, ValueError, r"widths must be 2 positive finite"),
+    ({"inputs": (3,)}, ValueError, r"exactly one of inputs=, input_widths= and input_values="),
+    ({"input_values": None}, ValueError,
+     r"exactly one of inputs=, input_widths= and input_values="),
     ({"input_values": [[2.0]]}, ValueError, r"outside the input box"),
     ({"input_values": [[1.0], [1.0]]}, ValueError, r"must be distinct"),
     ({"input_values": [[1.0, 0.0]]}, ValueError, r"shape \(k, 1\)"),
     ({"input_values": [[np.nan]]}, ValueError, r"must be finite"),
-    ({"lipschitz": (1.0, 1.0)}, ValueError, r"only used by method='lipschitz'"),
-    ({"method": "local-lipschitz", "lipschitz": (1.0, 1.0)}, ValueError, r"only used by"),
-    ({"method": "lipschitz", "lipschitz": (-1.0, 0.1)}, ValueError, r"non-negative"),
-    ({"method": "lipschitz", "lipschitz": (1.0, np.nan)}, ValueError, r"finite non-negative"),
-    ({"method": "lipschitz", "lipschitz": (1.0,)}, ValueError, r"two finite"),
+    ({"lipschitz": (1.0, 1.0)}, ValueError, r"only used by enclosure='lipschitz'"),
+    ({"enclosure": "local-lipschitz", "lipschitz": (1.0, 1.0)}, ValueError, r"only used by"),
+    ({"enclosure": "lipschitz", "lipschitz": (-1.0, 0.1)}, ValueError,
+     r"lipschitz's L_fx must be a nonnegative number or inf"),
+    ({"enclosure": "lipschitz", "lipschitz": (1.0, np.nan)}, ValueError,
+     r"lipschitz's L_fu must be a nonnegative number or inf"),
+    ({"enclosure": "lipschitz", "lipschitz": (1.0,)}, ValueError, r"a pair of numbers"),
+    ({"enclosure": "lipschitz", "lipschitz": (1.0, 2.0, 3.0)}, ValueError, r"a pair of numbers"),
 ]
 
 
@@ -171,19 +218,55 @@ def test_bad_arguments_raise(kwargs: dict, error: type, message: str) -> None:
         certq.abstract(mountain_car(), **args)
 
 
+DEPRECATED_BAD_ARGUMENTS = [
+    ({"method": "ball"}, r"method must be one of jacobian, interval"),
+    ({"cells": (4, 4), "eta": 0.1}, r"exactly one of cells= and eta="),
+    ({"cells": None, "eta": (0.1, -1.0)}, r"eta must be 2 positive finite widths"),
+    ({"input_values": None, "mu": -1.0}, r"mu must be 1 positive finite widths"),
+    ({"mu": 0.5}, r"exactly one of inputs=, mu= and input_values="),
+    ({"lipschitz": (1.0, 1.0), "method": "interval"}, r"only used by method='lipschitz'"),
+    ({"method": "centre", "backend": "dask"}, r"method='centre' is built in memory only"),
+]
+
+
+@pytest.mark.parametrize("kwargs, message", DEPRECATED_BAD_ARGUMENTS,
+                         ids=[re.sub(r"\W+", "-", str(k)) for k, _ in DEPRECATED_BAD_ARGUMENTS])
+def test_bad_arguments_by_deprecated_names_raise_naming_them(kwargs: dict, message: str) -> None:
+    """The deprecated names are checked as before, and the messages name them."""
+    if kwargs.get("backend") == "dask":
+        pytest.importorskip("distributed")
+    args = {"cells": (4, 4), "input_values": VALUES, **kwargs}
+    with pytest.warns(DeprecationWarning), pytest.raises(ValueError, match=message):
+        certq.abstract(mountain_car(), **args)
+
+
 @pytest.mark.parametrize("kwargs, name", [
+    ({"input_widths": -1.0}, "input_widths"),
     ({"mu": -1.0}, "mu"),
     ({"inputs": (0,)}, "inputs"),
-    ({"method": "lipschitz", "lipschitz": 5.0}, "lipschitz"),
-    ({"method": "lipschitz", "lipschitz": ("a", "b")}, "lipschitz"),
+    ({"enclosure": "lipschitz", "lipschitz": 5.0}, "lipschitz"),
+    ({"enclosure": "lipschitz", "lipschitz": ("a", "b")}, "lipschitz"),
 ])
 def test_bad_input_arguments_name_the_argument(kwargs: dict, name: str) -> None:
     """The message must name the argument the user wrote, not an internal one."""
     args = {"cells": (4, 4), **kwargs}
-    if "inputs" not in kwargs and "mu" not in kwargs:
+    if not {"inputs", "input_widths", "mu"} & kwargs.keys():
         args["input_values"] = VALUES
-    with pytest.raises((ValueError, TypeError), match=rf"\b{name}\b"):
-        certq.abstract(mountain_car(), **args)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        with pytest.raises((ValueError, TypeError), match=rf"\b{name}\b"):
+            certq.abstract(mountain_car(), **args)
+
+
+def test_infinite_lipschitz_constants_give_the_whole_box() -> None:
+    """An infinite constant, like every Lipschitz constant certq takes, is a valid (useless)
+    bound: every successor box is the whole space, so every live pair may reach every cell,
+    leave, and reach the goal beyond the box."""
+    abst = certq.abstract(mountain_car(), cells=(4, 4), input_values=VALUES,
+                          enclosure="lipschitz", lipschitz=(np.inf, 0.0))
+    live = ~abst.terminal
+    assert abst.lipschitz == (np.inf, 0.0) and not abst.enabled[live].any()
+    assert np.all(abst.counts[live] == abst.n_cells + 2)
 
 
 def test_non_model_and_bad_ids_raise(car: Abstraction) -> None:
@@ -256,7 +339,8 @@ def test_goal_inside_the_box_is_never_a_pseudo_successor(method: str) -> None:
     """GOAL marks successor boxes meeting the goal beyond the state box; the gym goal lies
     inside it, so its cells are successors and GOAL never is (a box touching the face
     x1 = 0.6 from beyond does not reach the goal, which ends at 0.6)."""
-    gym = certq.abstract(gym_mountain_car(), cells=(36, 28), input_values=VALUES, method=method)
+    gym = certq.abstract(gym_mountain_car(), cells=(36, 28), input_values=VALUES,
+                         enclosure=method)
     assert np.isin(np.flatnonzero(gym.goal_meets), gym.indices).all()
     assert not np.any(gym.indices == gym.n_cells + 1)
 
@@ -321,7 +405,7 @@ def test_digest_is_stable_and_distinguishes(car: Abstraction) -> None:
     assert same.digest == car.digest and len(car.digest) == 20
     assert certq.abstract(mountain_car(), cells=(40, 31), input_values=VALUES).digest != car.digest
     assert certq.abstract(mountain_car(), cells=(40, 30), input_values=VALUES,
-                          method="interval").digest != car.digest
+                          enclosure="interval").digest != car.digest
 
 
 @pytest.mark.parametrize("build", [mountain_car, gym_mountain_car])
@@ -334,10 +418,10 @@ def test_storage_is_under_six_bytes_per_transition(build) -> None:
 
 def test_lipschitz_constants_are_recorded() -> None:
     given = certq.abstract(mountain_car(), cells=(10, 10), input_values=VALUES,
-                           method="lipschitz", lipschitz=(1.0025, 0.001))
+                           enclosure="lipschitz", lipschitz=(1.0025, 0.001))
     assert given.lipschitz == (1.0025, 0.001)
     computed = certq.abstract(mountain_car(), cells=(10, 10), input_values=VALUES,
-                              method="lipschitz")
+                              enclosure="lipschitz")
     assert computed.lipschitz[0] >= 2.0 and computed.lipschitz[1] >= 0.001
     assert np.all(computed.counts >= given.counts)
 
@@ -350,7 +434,7 @@ def test_sound_flag_and_progress() -> None:
     done = [d for d, _ in calls]
     assert done == sorted(done) and all(t == abst.n_pairs for _, t in calls)
     baseline = certq.abstract(mountain_car(), cells=(40, 30), input_values=VALUES,
-                              method="centre")
+                              enclosure="centre")
     assert not baseline.sound and np.all(baseline.counts[~baseline.terminal] == 1)
 
 
@@ -362,7 +446,7 @@ def test_rows_split_along_axis_1_give_the_same_relation(method: str, monkeypatch
 
     model = certq.load_model("unicycle")
     kwargs = dict(cells=(2, 160, 300), input_values=[[0.5, 0.2], [1.0, -0.3], [0.2, 0.0]],
-                  method=method)
+                  enclosure=method)
     pieces = certq.abstract(model, **kwargs)
     grid, inputs = pieces.grid, pieces.inputs
     builder = abstraction.Builder(model, grid, inputs, method, None)
@@ -381,5 +465,5 @@ def test_a_relation_past_memory_is_refused_with_the_estimate_not_numpys_error() 
     check once the ids built reach it (numpy used to fail first, allocating the extrapolation)."""
     model = certq.load_model("unicycle")
     with pytest.raises(MemoryError, match="would store at least .* over the limit"):
-        certq.abstract(model, cells=(2, 160, 300), method="lipschitz",
+        certq.abstract(model, cells=(2, 160, 300), enclosure="lipschitz",
                        input_values=[[0.5, 0.2], [1.0, -0.3], [0.2, 0.0]])

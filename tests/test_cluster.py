@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import certq
-from certq.abstraction.build import Builder
+from certq.abstraction import Builder
 
 distributed = pytest.importorskip("distributed")
 
@@ -62,9 +62,9 @@ def _peak_rss() -> int:
 # ---------------------------------------------------------------------------------- build
 @pytest.mark.parametrize("name, kwargs, chunks", [
     ("mountain_car", dict(cells=(400, 400), input_values=VALUES), 8),
-    ("mountain_car", dict(cells=(200, 200), input_values=VALUES, method="local-lipschitz"), 2),
-    ("mountain_car", dict(cells=(600, 60), inputs=2, method="lipschitz"), 2),
-    ("scots_vehicle", dict(cells=(20, 20, 14), method="interval"), 5),
+    ("mountain_car", dict(cells=(200, 200), input_values=VALUES, enclosure="local-lipschitz"), 2),
+    ("mountain_car", dict(cells=(600, 60), inputs=2, enclosure="lipschitz"), 2),
+    ("scots_vehicle", dict(cells=(20, 20, 14), enclosure="interval"), 5),
 ], ids=["car-jacobian", "car-local-lipschitz", "car-lipschitz-input-cells", "vehicle-3d"])
 def test_dask_build_gives_the_numpy_tables(client, name: str, kwargs: dict, chunks: int) -> None:
     """Chunks of slabs built on two workers and joined: every table equal, dtype included."""
@@ -96,7 +96,7 @@ def test_a_build_larger_than_any_worker_memory_limit_finishes(client) -> None:
     limits = {w["memory_limit"] for w in client.scheduler_info(n_workers=-1)["workers"].values()}
     assert limits == {WORKER_MEMORY}
     model = certq.load_model("mountain_car")
-    abst = certq.abstract(model, cells=(680, 680), input_values=VALUES, method="lipschitz",
+    abst = certq.abstract(model, cells=(680, 680), input_values=VALUES, enclosure="lipschitz",
                           backend="dask", client=client)
     peaks = client.run(_peak_rss)
     print(f"relation {abst.nbytes / 2**20:.0f} MiB ({abst.n_transitions:,} transitions), "
@@ -138,7 +138,7 @@ def car() -> certq.Abstraction:
 def test_dask_value_iteration_gives_the_in_memory_iterates(client, car) -> None:
     """To the stopping rule, residuals and history, sweep for sweep (auto means vi here)."""
     calls, ours = [], []
-    memory = certq.solve(car, 0.8, tol=1e-6, method="vi", progress=lambda *c: calls.append(c))
+    memory = certq.solve(car, 0.8, tol=1e-6, solver="vi", progress=lambda *c: calls.append(c))
     on_cluster = certq.solve(car, 0.8, tol=1e-6, backend="dask", client=client,
                              progress=lambda *c: ours.append(c))
     assert_same_solution(on_cluster, memory)
@@ -161,7 +161,7 @@ def test_dask_value_iteration_warns_at_max_iterations_like_in_memory(client, car
     with pytest.warns(RuntimeWarning, match="max_iterations=3") as ours:
         on_cluster = certq.solve(car, 0.9, max_iterations=3, backend="dask", client=client)
     with pytest.warns(RuntimeWarning) as theirs:
-        memory = certq.solve(car, 0.9, max_iterations=3, method="vi")
+        memory = certq.solve(car, 0.9, max_iterations=3, solver="vi")
     assert str(ours[0].message) == str(theirs[0].message)
     assert_same_solution(on_cluster, memory)
 
@@ -178,7 +178,7 @@ def test_a_hand_built_model_whose_terminal_block_has_no_successors(client) -> No
     assert_same_abstraction(abst, certq.abstract(drift, cells=(20, 10), input_values=VALUES))
     assert abst.counts[abst.n_cells // 2:].sum() == 0
     assert_same_solution(certq.solve(abst, 0.9, backend="dask", client=client),
-                         certq.solve(abst, 0.9, method="vi"))
+                         certq.solve(abst, 0.9, solver="vi"))
 
 
 # --------------------------------------------------------------------------------- errors
@@ -192,10 +192,10 @@ def test_bad_backends_and_clients_are_refused(client, car) -> None:
             call(backend="dask", client="tcp://127.0.0.1:8786")
         with pytest.raises(ValueError, match="client= is only used by backend='dask'"):
             call(client=client)
-    with pytest.raises(ValueError, match="method='game' needs backend='numpy'"):
-        certq.solve(car, 0.9, method="game", backend="dask", client=client)
-    with pytest.raises(ValueError, match="method='centre' is built in memory only"):
-        certq.abstract(model, cells=(4, 4), input_values=VALUES, method="centre",
+    with pytest.raises(ValueError, match="solver='game' needs backend='numpy'"):
+        certq.solve(car, 0.9, solver="game", backend="dask", client=client)
+    with pytest.raises(ValueError, match="enclosure='centre' is built in memory only"):
+        certq.abstract(model, cells=(4, 4), input_values=VALUES, enclosure="centre",
                        backend="dask", client=client)
 
 

@@ -195,7 +195,7 @@ def configurations(model: Model, method: str, totals: tuple[int, ...]) -> list[A
         for alphabet in alphabets(model):
             try:
                 out.append(certq.abstract(model, cells=grid_counts(model.n, total),
-                                          method=method, memory_limit=2**30, **alphabet))
+                                          enclosure=method, memory_limit=2**30, **alphabet))
             except MemoryError:
                 if i == 0:
                     raise
@@ -240,12 +240,12 @@ def test_paper_lipschitz_constants_miss_transitions(cells: int) -> None:
     misses real transitions. The constants certq bounds itself miss none."""
     model = load("mountain_car")
     rng = np.random.default_rng(cells)
-    paper = certq.abstract(model, cells=(cells, cells), input_values=VALUES, method="lipschitz",
+    paper = certq.abstract(model, cells=(cells, cells), input_values=VALUES, enclosure="lipschitz",
                            lipschitz=PAPER_CONSTANTS)
     _, msg = sweep(model, paper, 50_000, rng)
     assert " misses of " in msg, "the paper's constants were expected to miss transitions"
     computed = certq.abstract(model, cells=(cells, cells), input_values=VALUES,
-                              method="lipschitz")
+                              enclosure="lipschitz")
     assert computed.lipschitz[0] >= 2.0
     _, msg = sweep(model, computed, 50_000, rng)
     assert not msg, msg
@@ -256,7 +256,7 @@ def test_paper_lipschitz_constants_witness() -> None:
     left, the car reaches x1' = -0.6605, in position row 11; the paper's ball around the centre
     image -0.63625 has radius 1.0025 * 0.0225 and reaches down to row 12 only."""
     model = load("mountain_car")
-    paper = certq.abstract(model, cells=(40, 40), input_values=VALUES, method="lipschitz",
+    paper = certq.abstract(model, cells=(40, 40), input_values=VALUES, enclosure="lipschitz",
                            lipschitz=PAPER_CONSTANTS)
     xi, v = np.array([[-1.2 + 13 * 0.045, -0.07 + 7 * 0.0035]]), np.array([[-1.0]])
     s, a = paper.cell_of(xi)[0], paper.input_of(v)[0]
@@ -265,7 +265,7 @@ def test_paper_lipschitz_constants_witness() -> None:
     target = paper.cell_of(model.step(xi, v))[0]
     assert (target // 40, s // 40) == (11, 13)
     assert target not in paper.successors(s, a)
-    sound = certq.abstract(model, cells=(40, 40), input_values=VALUES, method="lipschitz")
+    sound = certq.abstract(model, cells=(40, 40), input_values=VALUES, enclosure="lipschitz")
     assert target in sound.successors(s, a)
 
 
@@ -273,7 +273,7 @@ def test_centre_baseline_is_not_sound() -> None:
     """The paper's uniform discretisation (successor of the centre only) misses transitions,
     which is why ``sound`` is False for it."""
     model = load("mountain_car")
-    centre = certq.abstract(model, cells=(40, 40), input_values=VALUES, method="centre")
+    centre = certq.abstract(model, cells=(40, 40), input_values=VALUES, enclosure="centre")
     _, msg = sweep(model, centre, 20_000, np.random.default_rng(3))
     assert not centre.sound and " misses of " in msg
 
@@ -344,7 +344,7 @@ def random_models(draw: st.DrawFn) -> tuple[Model, dict, str]:
 
 def _random_model_is_sound(case: tuple[Model, dict, str], seed: int, samples: int) -> None:
     model, grid, method = case
-    abst = certq.abstract(model, method=method, **grid)
+    abst = certq.abstract(model, enclosure=method, **grid)
     _, msg = sweep(model, abst, samples, np.random.default_rng(seed))
     assert not msg, msg
 

@@ -83,7 +83,7 @@ def test_abstraction_is_the_same_with_or_without_compiled_kernels(method: str, i
     """Van der Pol's tape uses IEEE operations only, on which compiled and numpy interval
     rules agree bit for bit: the whole relation and both reward tables are equal."""
     model = certq.load_model("van_der_pol")
-    compiled = certq.abstract(model, cells=(70, 60), method=method, **inputs)
+    compiled = certq.abstract(model, cells=(70, 60), enclosure=method, **inputs)
     monkeypatch.setenv("CERTQ_NATIVE", "0")
-    by_numpy = certq.abstract(model, cells=(70, 60), method=method, **inputs)
+    by_numpy = certq.abstract(model, cells=(70, 60), enclosure=method, **inputs)
     assert compiled.digest == by_numpy.digest

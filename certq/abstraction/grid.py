@@ -53,8 +53,10 @@ class Grid:
     """A uniform grid of ``prod(counts)`` closed cells over the box [lo, hi], C-order ids."""
 
     def __init__(self, lo: np.ndarray, hi: np.ndarray, counts: object = None,
-                 widths: object = None, names: tuple[str, str, str] = ("state grid", "cells", "eta")
-                 ) -> None:
+                 widths: object = None,
+                 names: tuple[str, str, str] = ("state grid", "cells", "widths")) -> None:
+        """``counts`` cells per dimension, or cells no wider than ``widths``; ``names`` (what
+        the grid is, and the caller's names of the two) are for the messages."""
         self.lo = np.asarray(lo, float)
         self.hi = np.asarray(hi, float)
         self.counts = _counts(self.lo, self.hi, counts, widths, *names)
@@ -106,7 +108,8 @@ class Grid:
             return lo[0], hi[0]
         return lo, hi
 
-    def index_range(self, blo: np.ndarray, bhi: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    def index_range(self, blo: np.ndarray, bhi: np.ndarray,
+                    k: int) -> tuple[np.ndarray, np.ndarray]:
         """First and last partition cell along axis k meeting [blo, bhi] (already in the box)."""
         e = self.edges[k]
         first = np.searchsorted(e, blo, side="right") - 1
@@ -119,12 +122,15 @@ class InputSet:
     """The finite input alphabet: a grid of input cells, or a list of input values."""
 
     def __init__(self, lo: np.ndarray, hi: np.ndarray, counts: object = None,
-                 widths: object = None, values: object = None) -> None:
+                 widths: object = None, values: object = None,
+                 width_name: str = "input_widths") -> None:
+        """``counts`` input cells per dimension, cells no wider than ``widths``, or the input
+        ``values``; ``width_name`` is the caller's name of ``widths``, for the messages."""
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
         self.dim = lo.size
         given = sum(v is not None for v in (counts, widths, values))
         if given != 1:
-            raise ValueError("give exactly one of inputs=, mu= and input_values=")
+            raise ValueError(f"give exactly one of inputs=, {width_name}= and input_values=")
         if values is not None:
             try:
                 v = np.asarray(values, dtype=float)
@@ -148,7 +154,7 @@ class InputSet:
         else:
             if np.any(lo == hi):
                 raise ValueError("an input box with lo == hi needs input_values=, not a grid")
-            g = Grid(lo, hi, counts, widths, ("input grid", "inputs", "mu"))
+            g = Grid(lo, hi, counts, widths, ("input grid", "inputs", width_name))
             self.grid = g
             ids = np.arange(g.size)
             self.lo, self.hi = g.cell_bounds(ids)

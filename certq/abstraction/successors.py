@@ -5,17 +5,15 @@ cells it meets along every axis (the partition is half-open, cells are closed: s
 ``Grid.index_range``) and two markers: OUTSIDE, part of the box leaves the state box outside
 the goal (or the map is undefined somewhere on the pair), and GOAL, part of it meets the goal
 beyond the state box. :func:`write_ids` writes the ids of those cells, then the markers, into
-the CSR ``indices`` array: compiled (``certq/successors.c``) when a C compiler is available,
-else by numpy, one broadcast per span shape. Both write the same entries in the same order;
-the cells along each axis are found by the same kernel file, or by ``Grid.index_range``.
+the CSR ``indices`` array: compiled (``certq/native/successors.c``) when a C compiler is
+available, else by numpy, one broadcast per span shape. Both write the same entries in the same
+order; the cells along each axis are found by the same kernel file, or by ``Grid.index_range``.
 """
 
 from __future__ import annotations
 
 import ctypes
 from dataclasses import dataclass
-from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
@@ -132,10 +130,11 @@ def write_ids(grid: Grid, ranges: Ranges, starts: np.ndarray, indices: np.ndarra
                indices.ctypes.data, grid.size)
 
 
-@lru_cache(maxsize=1)
-def _compiled() -> ctypes.CDLL | None:
-    lib = native.load((Path(__file__).parents[1] / "native" / "successors.c").read_text(), "successors")
-    if lib is not None:
+def _kernel() -> ctypes.CDLL | None:
+    """The compiled ``successors.c`` with its signatures declared, or None when compiled
+    kernels are off or unavailable."""
+    lib = native.kernel("successors.c")
+    if lib is not None and lib.expand.argtypes is None:  # the library is loaded once
         lib.expand.argtypes = [ctypes.c_int64, ctypes.c_int64] + [ctypes.c_void_p] * 8 + \
             [ctypes.c_int64]
         lib.expand.restype = None
@@ -143,11 +142,6 @@ def _compiled() -> ctypes.CDLL | None:
                                ctypes.c_void_p]
         lib.locate.restype = None
     return lib
-
-
-def _kernel() -> ctypes.CDLL | None:
-    """The compiled expansion, or None when compiled kernels are off or unavailable."""
-    return _compiled() if native.enabled() else None
 
 
 def _write_numpy(grid: Grid, ranges: Ranges, starts: np.ndarray, indices: np.ndarray) -> None:

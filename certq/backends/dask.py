@@ -5,19 +5,19 @@ module; ``client=`` is any ``distributed.Client``, and without one a local clust
 ``LOCAL_WORKERS`` single-threaded worker processes runs for the call and is closed after it.
 
 * **Build.** A chunk is a whole number of the in-memory build's slabs of rows along axis 0.
-  Each worker builds its chunks with :meth:`certq.abstraction.build.Builder.rows`, the code the numpy
-  backend runs on all rows at once, so every number comes from the same arrays. The client
-  fetches each piece as soon as it is done, so a worker holds only the chunk it builds and
-  pieces not fetched yet; it writes the reward bounds in place at once, refuses a relation
+  Each worker builds its chunks with :meth:`certq.abstraction.build.Builder.rows`, the code
+  the numpy backend runs on all rows at once, so every number comes from the same arrays. The
+  client fetches each piece as soon as it is done, so a worker holds only the chunk it builds
+  and pieces not fetched yet; it writes the reward bounds in place at once, refuses a relation
   over ``memory_limit`` as soon as the pieces received exceed it, and joins the relation's
   pieces into one :class:`certq.Abstraction`, identical to the numpy backend's.
 * **Solve.** Value iteration over blocks of rows. Each block lives on one worker as a
-  :class:`certq.solution.bellman.Backup` of its rows, whose successor ids are renumbered into its halo:
-  the range of cells its successors reach, which a bounded reach keeps near the block's own
-  rows. A sweep backs up every block with ``Backup.targets`` from the successor values of the
-  previous iterate, which the worker fetches from the blocks that hold its halo; only the
-  largest change of each block comes back to the client. The iterates, the stopping rule and
-  the residuals are those of ``solve(abst, gamma, method="vi")``.
+  :class:`certq.solution.bellman.Backup` of its rows, whose successor ids are renumbered into
+  its halo: the range of cells its successors reach, which a bounded reach keeps near the
+  block's own rows. A sweep backs up every block with ``Backup.targets`` from the successor
+  values of the previous iterate, which the worker fetches from the blocks that hold its halo;
+  only the largest change of each block comes back to the client. The iterates, the stopping
+  rule and the residuals are those of ``solve(abst, gamma, solver="vi")``.
 
 Models travel to the workers by pickle inside CasADi's pickle context
 (``casadi.global_pickle_context``), the only way SX expressions pickle; this works for any
@@ -43,10 +43,10 @@ except ImportError as err:
     raise ImportError("backend='dask' needs dask and distributed: pip install 'certq[dask]'") \
         from err
 
+from certq._checks import Progress
 from certq.abstraction import Abstraction, Builder, Grid, Piece, index_type
 from certq.solution import Backup, Solution, max_change
 
-Progress = Callable[[int, int], None]
 LOCAL_WORKERS = 2
 """Worker processes of the local cluster started when no client is given."""
 CHUNK_PAIRS = 1 << 16
@@ -241,71 +241,103 @@ def _change(new: tuple, old: tuple) -> tuple[float, float]:
     return max_change(new[0], old[0]), max_change(new[1], old[1])
 
 
-def solve(abst: Abstraction, gamma: float, *, tol: float, iterations: int | None,
-                 init: float, max_iterations: int, method: str, progress: Progress | None,
-                 client: distributed.Client | None) -> Solution:
-    """``solve(abst, gamma, method="vi", ...)`` over blocks of rows on the cluster.
+@dataclass(frozen=True)
+class _Placement:
+    """The cluster's client and each block's home worker, where its tables are."""
 
-    Arguments are those of :func:`certq.solve`, already checked. The max_change of a table is
-    the max of its blocks' (rounding up is monotone), so every decision and every number is
-    the in-memory value iteration's.
+    client: distributed.Client
+    homes: list[list[str]]
+
+    def on_home(self, i: int, fn: Callable, *args: object) -> distributed.Future:
+        """Block i's tasks run where its tables are (a preference: any worker can)."""
+        return self.client.submit(fn, *args, workers=self.homes[i], allow_other_workers=True,
+                                  pure=False)
+
+
+def solve(abst: Abstraction, gamma: float, *, tol: float, iterations: int | None,
+          init: float, max_iterations: int, method: str, progress: Progress | None,
+          client: distributed.Client | None) -> Solution:
+    """``solve(abst, gamma, solver="vi", ...)`` over blocks of rows on the cluster.
+
+    Arguments are those of :func:`certq.solve`, already checked (``method`` is its solver).
+    The max_change of a table is the max of its blocks' (rounding up is monotone), so every
+    decision and every number is the in-memory value iteration's.
     """
     check_client(client)
     if method == "game":
-        raise ValueError("backend='dask' runs value iteration; method='game' needs "
+        raise ValueError("backend='dask' runs value iteration; solver='game' needs "
                          "backend='numpy'")
     stop_tol, limit = (-math.inf, iterations) if iterations is not None else (tol,
                                                                               max_iterations)
     with _session(client) as cl:
-        workers = _workers(cl)
-        bounds = _cuts(abst.grid.shape[0],
-                       max(len(workers), math.ceil(abst.nbytes / BLOCK_BYTES))).tolist()
-        homes = [[workers[i % len(workers)]] for i in range(len(bounds) - 1)]
-
-        def on_home(i: int, fn: Callable, *args: object) -> distributed.Future:
-            """Block i's tasks run where its tables are (a preference: any worker can)."""
-            return cl.submit(fn, *args, workers=homes[i], allow_other_workers=True, pure=False)
-
-        backups, blocks = [], []
-        for i, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
-            part, block = _cut_block(abst, i, a, b)
-            backups.append(on_home(i, _block_backup,
-                                   cl.scatter(_Portable(part), workers=homes[i], hash=False),
-                                   gamma))
-            blocks.append(block)
-        blocks = _with_sources(blocks)
-        states = [on_home(i, _initial, bk, init) for i, bk in enumerate(backups)]
-        # Sweeps are submitted up to AHEAD before their changes are known: the iterates do not
-        # depend on when the loop stops, so this only hides the round trips to the client.
-        ahead: deque = deque()
-        changes: list[np.ndarray] = []
-        while True:
-            while len(ahead) < AHEAD and len(changes) + len(ahead) <= limit:
-                new = [on_home(i, _sweep, backups[i], blk, states[i],
-                               *[on_home(j, _halo, backups[j], states[j], a, b)
-                                 for j, a, b in blk.sources if j != i])
-                       for i, blk in enumerate(blocks)]
-                ahead.append((states, [on_home(i, _change, n, s)
-                                       for i, (n, s) in enumerate(zip(new, states))]))
-                states = new
-            current, change = ahead.popleft()
-            changes.append(np.max(cl.gather(change), axis=0))
-            k = len(changes) - 1
-            if changes[k].max() <= stop_tol or k == limit:
-                break
-            if progress is not None:
-                progress(k + 1, limit)
-        tables = cl.gather(current)
+        place, backups, blocks = _place_blocks(abst, gamma, cl)
+        states = [place.on_home(i, _initial, bk, init) for i, bk in enumerate(backups)]
+        tables, changes = _iterate(place, backups, blocks, states, stop_tol, limit, progress)
+    k = len(changes) - 1
     if progress is not None:
         progress(k, k)
-    history = np.array(changes).reshape(-1, 2)
-    sol = Solution(abst, gamma, np.concatenate([t[0] for t in tables]),
-                   np.concatenate([t[1] for t in tables]), "vi", k, float(history[k, 0]),
-                   float(history[k, 1]), init,
-                   {"change_low": history[:k, 0].copy(), "change_high": history[:k, 1].copy()})
+    sol = _solution(abst, gamma, tables, changes, init)
     if iterations is None and max(sol.residual_low, sol.residual_high) > tol:
         warnings.warn(f"value iteration stopped at max_iterations={max_iterations} with "
                       f"residuals {sol.residual_low:.3g} (low) and {sol.residual_high:.3g} "
                       f"(high), above tol={tol:g}; use sound_low / sound_high, or raise "
                       f"max_iterations", RuntimeWarning, stacklevel=3)
     return sol
+
+
+def _place_blocks(abst: Abstraction, gamma: float, cl: distributed.Client
+                  ) -> tuple[_Placement, list[distributed.Future], list[_Block]]:
+    """Cut the abstraction into blocks of rows (at least one per worker) and build each
+    block's Backup on its home worker."""
+    workers = _workers(cl)
+    bounds = _cuts(abst.grid.shape[0],
+                   max(len(workers), math.ceil(abst.nbytes / BLOCK_BYTES))).tolist()
+    place = _Placement(cl, [[workers[i % len(workers)]] for i in range(len(bounds) - 1)])
+    backups, blocks = [], []
+    for i, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
+        part, block = _cut_block(abst, i, a, b)
+        backups.append(place.on_home(i, _block_backup,
+                                     cl.scatter(_Portable(part), workers=place.homes[i],
+                                                hash=False),
+                                     gamma))
+        blocks.append(block)
+    return place, backups, _with_sources(blocks)
+
+
+def _iterate(place: _Placement, backups: list[distributed.Future], blocks: list[_Block],
+             states: list[distributed.Future], stop_tol: float, limit: int,
+             progress: Progress | None) -> tuple[list, list[np.ndarray]]:
+    """Sweep until a change is within ``stop_tol`` or ``limit`` sweeps are done: the tables
+    of the last iterate, per block, and the largest change (low, high) of every sweep."""
+    # Sweeps are submitted up to AHEAD before their changes are known: the iterates do not
+    # depend on when the loop stops, so this only hides the round trips to the client.
+    ahead: deque = deque()
+    changes: list[np.ndarray] = []
+    while True:
+        while len(ahead) < AHEAD and len(changes) + len(ahead) <= limit:
+            new = [place.on_home(i, _sweep, backups[i], blk, states[i],
+                                 *[place.on_home(j, _halo, backups[j], states[j], a, b)
+                                   for j, a, b in blk.sources if j != i])
+                   for i, blk in enumerate(blocks)]
+            ahead.append((states, [place.on_home(i, _change, n, s)
+                                   for i, (n, s) in enumerate(zip(new, states))]))
+            states = new
+        current, change = ahead.popleft()
+        changes.append(np.max(place.client.gather(change), axis=0))
+        k = len(changes) - 1
+        if changes[k].max() <= stop_tol or k == limit:
+            break
+        if progress is not None:
+            progress(k + 1, limit)
+    return place.client.gather(current), changes
+
+
+def _solution(abst: Abstraction, gamma: float, tables: list, changes: list[np.ndarray],
+              init: float) -> Solution:
+    """The Solution of the last iterate, the blocks' tables joined in row order."""
+    k = len(changes) - 1
+    history = np.array(changes).reshape(-1, 2)
+    return Solution(abst, gamma, np.concatenate([t[0] for t in tables]),
+                    np.concatenate([t[1] for t in tables]), "vi", k, float(history[k, 0]),
+                    float(history[k, 1]), init,
+                    {"change_low": history[:k, 0].copy(), "change_high": history[:k, 1].copy()})

@@ -1,5 +1,5 @@
-/* Successor ids of a slab of pairs, written into the CSR indices (certq/successors.py), and
- * the cells their boxes meet along an axis.
+/* Successor ids of a slab of pairs, written into the CSR indices
+ * (certq/abstraction/successors.py), and the cells their boxes meet along an axis.
  *
  * Pair p's successors are the cells of the box first[k][p] .. first[k][p] + span[k][p] - 1
  * (k over the state dimensions, dim <= 16) in C order when count[p] > 0, then OUTSIDE

@@ -1,0 +1,238 @@
+"""The enclosures: boxes that hold f over every (cell, input cell) pair of a slab, and the reward
+bounds.
+
+Each method is sound (they differ in tightness); its rule is one function:
+
+* ``"jacobian"`` (default, :func:`_jacobian_radii`): per-dimension radii r_i = sum_j
+  sup|df_i/dx_j| h_j + sum_k sup|df_i/du_k| w_k around an enclosure of f(centre, input centre);
+* ``"interval"``: the natural interval image of the pair's box (in :func:`successor_boxes`);
+* ``"hybrid"``: the intersection of the two boxes above ("jacobian" takes this intersection
+  too wherever the interval image is computed anyway, i.e. for tapes that may jump or be
+  undefined: :func:`_within_image`);
+* ``"lipschitz"`` (:func:`_lipschitz_radii`): the paper's ball f(s_c, a_c) + (L_fx eta + L_fu
+  mu) B in the infinity norm, with global constants bounded over the whole domain
+  (:func:`ball_constants`) or given;
+* ``"local-lipschitz"`` (:func:`_local_lipschitz_radii`): the same ball with the constants
+  bounded cell by cell.
+
+Where a component of f may jump on a pair (an undecided comparison, if_else, floor, ...) the
+mean-value bounds do not hold, and that component falls back to its interval image.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Callable, Iterable
+
+import casadi as ca
+import numpy as np
+
+from certq.abstraction.grid import InputSet
+from certq.abstraction.slab import Slab, broadcast_shape
+from certq.inclusion import (GridBounds, GridTape, bounds_of, differentiable_form, down,
+                             grid_tape, may_be_undefined, may_jump, up)
+from certq.model import Model
+
+METHODS = ("jacobian", "interval", "hybrid", "lipschitz", "local-lipschitz")
+"""The sound enclosures, ``abstract(enclosure=...)``."""
+
+Ball = tuple[float, float, float, float]
+"""(L_fx, L_fu, eta, mu) of the global "lipschitz" ball, eta and mu the largest half-widths."""
+Boxes = tuple[list[np.ndarray], list[np.ndarray], np.ndarray]
+
+
+# ------------------------------------------------------------------------------ tapes
+def _axes(model: Model) -> list[ca.SX]:
+    return [model.x[k] for k in range(model.n)] + [model.u]
+
+
+def _jacobian(model: Model, inputs_too: bool = True) -> ca.SX:
+    """df/d(x, u), or df/dx alone when the input cells are single values (zero widths); its
+    tape is made once per model by :func:`_tape`."""
+    z = ca.vertcat(model.x, model.u)
+    return ca.jacobian(differentiable_form(model.next_state, z), z if inputs_too else model.x)
+
+
+@lru_cache(maxsize=64)
+def _tape(model: Model, kind: str) -> GridTape:
+    """The grid tape of the model's ``"dynamics"``, ``"reward"``, ``"jacobian"`` (in x and u)
+    or ``"jacobian x"``, once per model: making one costs milliseconds, 4 of them a slab."""
+    if kind == "dynamics":
+        return grid_tape(model.next_state, _axes(model), "dynamics")
+    if kind == "reward":
+        return grid_tape(model.reward, _axes(model), "reward")
+    return grid_tape(_jacobian(model, kind == "jacobian"), _axes(model), "dynamics Jacobian")
+
+
+@lru_cache(maxsize=16)
+def _may_jump_or_be_undefined(model: Model) -> bool:
+    """Whether the dynamics' tape has an operation that may jump or leave its domain; once per
+    model (a walk over the tape)."""
+    z = ca.vertcat(model.x, model.u)
+    return may_jump(model.next_state, z) or may_be_undefined(model.next_state, z)
+
+
+# ----------------------------------------------------------------------- arithmetic
+def _scaled_sum(terms: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """sum of magnitude * width, rounded up; a zero width contributes zero even next to inf."""
+    total = np.zeros(())
+    for mag, width in terms:
+        with np.errstate(invalid="ignore", over="ignore"):
+            total = up(total + np.where(width == 0, 0.0, up(mag * width)))
+    return total
+
+
+def _row_sum_max(jac: GridBounds, n: int, cols: range) -> np.ndarray:
+    """Per pair, the infinity norm bound max_i sum_j sup|J_ij| over the given columns."""
+    best = np.zeros(())
+    for i in range(n):
+        row = np.zeros(())
+        for j in cols:
+            row = up(row + jac.magnitude(i, j))
+        best = np.maximum(best, row)
+    return best
+
+
+def _half_widths(rows: Slab, inputs: InputSet) -> list[np.ndarray]:
+    """Per variable, its half-widths shaped to broadcast over (K_0, ..., K_{n-1}, n_inputs)."""
+    nd = len(rows.centres) + 1
+    out = [h.reshape(broadcast_shape(k, nd, h.size)) for k, h in enumerate(rows.half_widths)]
+    for j in range(inputs.dim):
+        out.append(inputs.half_widths[:, j].reshape(
+            broadcast_shape(nd - 1, nd, inputs.size)))
+    return out
+
+
+# -------------------------------------------------------------------- the radii
+def _jacobian_bounds(model: Model, rows: Slab, inputs: InputSet) -> tuple[GridBounds, int]:
+    """The Jacobian's bounds over the slab's pairs and its columns: x's, and u's unless the
+    inputs are values (zero widths: their columns would only ever be multiplied by 0)."""
+    columns = model.n if inputs.is_finite_set else model.n + model.m
+    jac = bounds_of(_tape(model, "jacobian" if columns > model.n else "jacobian x"),
+                    rows.boxes + [(inputs.lo, inputs.hi)])
+    return jac, columns
+
+
+def _jacobian_radii(model: Model, rows: Slab, inputs: InputSet,
+                    ball: Ball | None) -> list[np.ndarray]:
+    """"jacobian" and "hybrid": r_i = sum_j sup|df_i/dz_j| h_j over the pair, per dimension."""
+    jac, columns = _jacobian_bounds(model, rows, inputs)
+    widths = _half_widths(rows, inputs)
+    return [_scaled_sum([(jac.magnitude(i, j), widths[j]) for j in range(columns)])
+            for i in range(model.n)]
+
+
+def _lipschitz_radii(model: Model, rows: Slab, inputs: InputSet,
+                     ball: Ball | None) -> list[np.ndarray]:
+    """"lipschitz": the paper's radius L_fx eta + L_fu mu, the global constants of ``ball``."""
+    lfx, lfu, eta, mu = ball
+    r = _scaled_sum([(np.float64(lfx), np.float64(eta)), (np.float64(lfu), np.float64(mu))])
+    return [r] * model.n
+
+
+def _local_lipschitz_radii(model: Model, rows: Slab, inputs: InputSet,
+                           ball: Ball | None) -> list[np.ndarray]:
+    """"local-lipschitz": the paper's radius with the constants bounded on each pair."""
+    n = model.n
+    jac, columns = _jacobian_bounds(model, rows, inputs)
+    eta = np.float64(max(np.max(h) for h in rows.half_widths))
+    mu = np.float64(np.max(inputs.half_widths)) if inputs.half_widths.size else 0.0
+    r = _scaled_sum([(_row_sum_max(jac, n, range(n)), eta),
+                     (_row_sum_max(jac, n, range(n, columns)), np.float64(mu))])
+    return [r] * n
+
+
+_RADII: dict[str, Callable[[Model, Slab, InputSet, Ball | None], list[np.ndarray]]] = {
+    "jacobian": _jacobian_radii, "hybrid": _jacobian_radii, "lipschitz": _lipschitz_radii,
+    "local-lipschitz": _local_lipschitz_radii}
+"""The radius rule of each method that encloses f around its value at the centres."""
+
+
+# -------------------------------------------------------------------- the boxes
+def successor_boxes(model: Model, rows: Slab, inputs: InputSet, enclosure: str,
+                    ball: Ball | None) -> Boxes:
+    """Per state dimension, (lo, hi) arrays over the slab's pairs, and the undefined mask.
+
+    ``ball`` is (L_fx, L_fu, eta, mu) for the global "lipschitz" method.
+    """
+    full = rows.shape + (inputs.size,)
+    n = model.n
+    need_image = enclosure in ("interval", "hybrid") or _may_jump_or_be_undefined(model)
+    image = bounds_of(_tape(model, "dynamics"), rows.boxes + [(inputs.lo, inputs.hi)]) \
+        if need_image else None
+    undefined = np.zeros(full, bool)
+    if image is not None:
+        for i in range(n):
+            undefined |= image.flags(i)[1]
+    if enclosure == "interval":
+        lo_out = [image.entry(i)[0] for i in range(n)]
+        hi_out = [image.entry(i)[1] for i in range(n)]
+    else:
+        radii = _RADII[enclosure](model, rows, inputs, ball)
+        lo_out, hi_out, centre_undefined = _around_centre(model, rows, inputs, radii)
+        undefined |= centre_undefined
+        if image is not None:
+            lo_out, hi_out = _within_image(lo_out, hi_out, image, enclosure)
+    lo_out = [np.nan_to_num(np.broadcast_to(a, full), nan=-np.inf) for a in lo_out]
+    hi_out = [np.nan_to_num(np.broadcast_to(a, full), nan=np.inf) for a in hi_out]
+    return lo_out, hi_out, undefined
+
+
+def _around_centre(model: Model, rows: Slab, inputs: InputSet,
+                   radii: list[np.ndarray]) -> Boxes:
+    """The boxes of ``radii`` around an enclosure of f(centre, input centre), rounded
+    outwards, and where f may be undefined at the centres."""
+    centre_boxes = [(c[:, None], c[:, None]) for c in rows.centres] + \
+        [(inputs.centres, inputs.centres)]
+    centre = bounds_of(_tape(model, "dynamics"), centre_boxes)
+    undefined = np.zeros(rows.shape + (inputs.size,), bool)
+    lo_out, hi_out = [], []
+    for i in range(model.n):
+        c_lo, c_hi = centre.entry(i)
+        with np.errstate(invalid="ignore"):
+            lo_out.append(down(c_lo - radii[i]))
+            hi_out.append(up(c_hi + radii[i]))
+        undefined |= centre.flags(i)[1]
+    return lo_out, hi_out, undefined
+
+
+def _within_image(lo_out: list[np.ndarray], hi_out: list[np.ndarray], image: GridBounds,
+                  enclosure: str) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The boxes around the centre where the interval image is at hand: met with it by
+    "jacobian" and "hybrid", and replaced by it where a component may jump."""
+    lo_new, hi_new = [], []
+    for i, (lo, hi) in enumerate(zip(lo_out, hi_out)):
+        i_lo, i_hi = image.entry(i)
+        if enclosure in ("jacobian", "hybrid"):
+            # Both boxes hold the image: where the interval image is at hand anyway,
+            # the intersection is free. The ball methods stay the paper's ball.
+            lo, hi = np.maximum(lo, i_lo), np.minimum(hi, i_hi)
+        # Where the component may jump, mean-value bounds fail: use its interval image.
+        jump = image.flags(i)[0]
+        lo_new.append(np.where(jump, i_lo, lo))
+        hi_new.append(np.where(jump, i_hi, hi))
+    return lo_new, hi_new
+
+
+def ball_constants(model: Model, inputs: InputSet, slabs: Iterable[Slab]) -> tuple[float, float]:
+    """Global L_fx, L_fu (infinity norm) over the whole domain: the max of per-cell bounds
+    over the ``slabs`` that cover it."""
+    lfx = lfu = np.float64(0.0)
+    for rows in slabs:
+        jac = bounds_of(_tape(model, "jacobian"), rows.boxes + [(inputs.lo, inputs.hi)])
+        lfx = max(lfx, np.max(_row_sum_max(jac, model.n, range(model.n))))
+        lfu = max(lfu, np.max(_row_sum_max(jac, model.n, range(model.n, model.n + model.m))))
+    return float(lfx), float(lfu)
+
+
+# ------------------------------------------------------------------------ the reward
+def reward_bounds(model: Model, rows: Slab, inputs: InputSet) -> tuple[np.ndarray, np.ndarray]:
+    """g_low, g_high over a slab's pairs, (cells, inputs); infinite where g may be undefined."""
+    reward = bounds_of(_tape(model, "reward"), rows.boxes + [(inputs.lo, inputs.hi)])
+    full = rows.shape + (inputs.size,)
+    cells = int(np.prod(rows.shape))
+    lo, hi = (np.broadcast_to(a, full).reshape(cells, inputs.size).copy()
+              for a in reward.entry(0))
+    bad = np.broadcast_to(reward.flags(0)[1], full).reshape(cells, inputs.size)
+    lo[bad], hi[bad] = -np.inf, np.inf
+    return lo, hi

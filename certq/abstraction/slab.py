@@ -1,0 +1,43 @@
+"""The slab: the cells that one build step covers, as the per-axis arrays the enclosures and the
+reward bounds broadcast over (K_0, ..., K_{n-1}, n_inputs)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from certq.abstraction.grid import Grid
+
+
+def broadcast_shape(k: int, ndim: int, size: int) -> tuple[int, ...]:
+    """The shape of axis ``k``'s ``size`` values among ``ndim`` axes: ``size`` there, 1
+    elsewhere."""
+    return tuple(size if i == k else 1 for i in range(ndim))
+
+
+@dataclass(frozen=True)
+class Slab:
+    """The cells of a slab, what one build step covers: rows [start, stop) along axis 0, or
+    within one row the columns [first, last) along axis 1. Either way its cells are one
+    contiguous range of cell ids (C order)."""
+
+    boxes: list  # per state axis, (lo, hi) of shape (K_k, 1)
+    centres: list  # per state axis, (K_k,)
+    half_widths: list  # per state axis, (K_k,)
+    cells: slice  # the slab's cell ids
+
+    @classmethod
+    def of(cls, grid: Grid, start: int, stop: int, columns: slice = slice(None)) -> "Slab":
+        sl = [slice(start, stop)] + [columns] + [slice(None)] * (grid.dim - 2)
+        boxes = [(lo[s], hi[s]) for s, (lo, hi) in
+                 zip(sl, (grid.axis_boxes(k) for k in range(grid.dim)))]
+        row = grid.size // grid.shape[0]
+        col = row // grid.shape[1] if grid.dim > 1 else row
+        a, b, _ = columns.indices(grid.shape[1] if grid.dim > 1 else 1)
+        cells = slice(start * row + a * col, start * row + b * col) if stop == start + 1 \
+            else slice(start * row, stop * row)
+        return cls(boxes, [c[s] for s, c in zip(sl, grid.centres)],
+                   [h[s] for s, h in zip(sl, grid.half_widths)], cells)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(c) for c in self.centres)
