@@ -151,7 +151,7 @@ def vehicle_lines(repeats: int, numpy_repeats: int) -> list[str]:
 
 
 def section(repeats: int, vi_repeats: int, vehicle_repeats: int, numpy_repeats: int) -> str:
-    if importlib.import_module("certq.solvers.value_iteration").kernel() is None:
+    if importlib.import_module("certq.solvers.games").kernel() is None:
         raise SystemExit("no C compiler (or CERTQ_NATIVE=0): the compiled kernels are missing")
     return "\n".join([
         "## Solving",

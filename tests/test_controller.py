@@ -13,7 +13,7 @@ from certq.model.catalog import load_model
 from certq.solution.controllers import CERTIFIED_TOLERANCE, KINDS, Controller
 from certq.solution.simulation import BatchTrajectory, Trajectory, simulate
 from certq.solution.tables import Solution
-from certq.solvers.value_iteration import solve
+from certq.solvers import solve
 
 THREE = [[-1.0], [0.0], [1.0]]
 
@@ -193,7 +193,7 @@ def test_load_refuses_another_abstraction(sol, model, tmp_path):
          "its model is 'mountain_car_gym'"),
         (certq.abstract(model, cells=[60, 61], input_values=THREE), "grid"),
         (certq.abstract(model, cells=[60, 60], input_values=[[-1.0], [1.0]]), "input set"),
-        (certq.abstract(model, cells=[60, 60], input_values=THREE, method="interval"),
+        (certq.abstract(model, cells=[60, 60], input_values=THREE, enclosure="interval"),
          "abstraction method"),
     ]
     slower = load_model("mountain_car_gym")

@@ -25,7 +25,7 @@ import certq
 from certq.model.catalog import load_model
 from certq.solution.simulation import simulate
 from certq.solution.tables import Solution
-from certq.solvers.value_iteration import solve
+from certq.solvers import solve
 
 gym = pytest.importorskip("gymnasium")
 

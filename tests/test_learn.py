@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import ctypes
 import io
-from importlib import resources
 
 import casadi as ca
 import numpy as np
@@ -18,9 +17,9 @@ from certq.abstraction.build import Abstraction
 from certq.solution.bellman import Backup
 from certq.model.catalog import load_model
 from certq.abstraction.grid import Grid, InputSet
-from certq.solvers.learning import kernel_available, learn, learn_uniform
+from certq.solvers import kernel_available, learn, learn_uniform, solve
+from certq.solvers.learning_steps import PAIR, Context
 from certq.ui.progress import ProgressBar
-from certq.solvers.value_iteration import solve
 
 THREE = [[-1.0], [0.0], [1.0]]
 GAMMA = 0.5
@@ -302,11 +301,11 @@ def test_compiled_rounding_is_numpy_nextafter_and_its_reductions_are_numpy_ones(
     numpy: compiled together with a small exported wrapper."""
     if not kernel_available():
         pytest.skip("no C compiler")
-    source = resources.files("certq.native").joinpath("learn_kernel.c").read_text() + """
+    source = native.read_source("learn_kernel.c") + """
 void probe(const double *x, const double *y, double *out, int64_t n) {
     for (int64_t i = 0; i < n; i++) {
         out[i] = down(x[i]); out[n + i] = up(x[i]);
-        out[2 * n + i] = np_minimum(x[i], y[i]); out[3 * n + i] = np_maximum(x[i], y[i]);
+        out[2 * n + i] = nmin_first(x[i], y[i]); out[3 * n + i] = nmax_first(x[i], y[i]);
         out[4 * n + i] = np_fmin(x[i], y[i]); out[5 * n + i] = np_fmax(x[i], y[i]);
     }
 }
@@ -329,6 +328,42 @@ void probe(const double *x, const double *y, double *out, int64_t n) {
         assert same.all(), (x[~same], y[~same], got[~same], want[~same])
 
 
+def _layout(kernel_source: str, struct: str, fields: list[str]) -> list[int]:
+    """offsetof each field and sizeof each field of ``struct``, then sizeof the struct, as the
+    C compiler lays it out, by a probe compiled with the kernel's source."""
+    lines = [f"out[{2 * i}] = offsetof({struct}, {f}); "
+             f"out[{2 * i + 1}] = sizeof((({struct} *)0)->{f});" for i, f in enumerate(fields)]
+    source = kernel_source + f"""
+#include <stddef.h>
+void layout(int64_t *out) {{
+    {" ".join(lines)}
+    out[{2 * len(fields)}] = sizeof({struct});
+}}
+"""
+    lib = native.load(source, f"layout_{struct}")
+    assert lib is not None, "the layout probe does not compile: a field is missing in C"
+    out = np.zeros(2 * len(fields) + 1, np.int64)
+    lib.layout(ctypes.c_void_p(out.ctypes.data))
+    return out.tolist()
+
+
+def test_the_context_and_pair_layouts_are_the_kernels():
+    """The ctypes Context is learn_kernel.c's learn_ctx and the PAIR dtype its pair_t, field
+    for field: the same names in the same order, at the same offsets, of the same sizes."""
+    if not kernel_available():
+        pytest.skip("no C compiler")
+    source = native.read_source("learn_kernel.c")
+    names = [name for name, _ in Context._fields_]
+    want = [n for name, kind in Context._fields_
+            for n in (getattr(Context, name).offset, ctypes.sizeof(kind))]
+    assert _layout(source, "learn_ctx", names) == want + [ctypes.sizeof(Context)]
+    names = list(PAIR.names)
+    want = [n for name in names for n in (PAIR.fields[name][1], PAIR.fields[name][0].itemsize)]
+    assert _layout(source, "pair_t", names) == want + [PAIR.itemsize]
+    # The value array of NativeStep: (n_cells + 2, 2) doubles, value_t's low and high.
+    assert _layout(source, "value_t", ["low", "high"]) == [0, 8, 8, 8, 16]
+
+
 # ----------------------------------------------------------------------- uniform baseline
 def test_learn_uniform_returns_one_table_and_reaches_the_centre_fixed_point():
     model = load_model("mountain_car_gym")
@@ -337,9 +372,24 @@ def test_learn_uniform_returns_one_table_and_reaches_the_centre_fixed_point():
     assert sol.solver == "uniform" and sol.abstraction.method == "centre"
     assert not sol.abstraction.sound
     assert np.array_equal(sol.q_low, sol.q_high) and sol.q_low is not sol.q_high
-    ref = solve(certq.abstract(model, (20, 20), input_values=THREE, method="centre"), GAMMA)
+    ref = solve(certq.abstract(model, (20, 20), input_values=THREE, enclosure="centre"), GAMMA)
     assert np.max(np.abs(sol.q_low - ref.q_low)) <= 1e-3
     assert set(sol.history) == {"episodes", "updates"}
+
+
+def test_learn_uniform_takes_the_widths_by_their_new_names():
+    """eta= and mu= are the deprecated names of widths= and input_widths=: the same tables."""
+    model = load_model("mountain_car_gym")
+    run = dict(gamma=GAMMA, episodes=200, max_steps=20, input_values=THREE)
+    new = learn_uniform(model, widths=[0.1, 0.01], **run)
+    with pytest.warns(DeprecationWarning, match="eta= is deprecated, use widths="):
+        old = learn_uniform(model, eta=[0.1, 0.01], **run)
+    assert old.abstraction.grid.shape == new.abstraction.grid.shape
+    assert np.array_equal(old.q_low, new.q_low) and np.array_equal(old.q_high, new.q_high)
+    with pytest.warns(DeprecationWarning, match="mu= is deprecated, use input_widths="):
+        learn_uniform(model, cells=(10, 10), mu=[1.0], gamma=GAMMA, episodes=10, max_steps=5)
+    with pytest.raises(TypeError, match="give widths= only"):
+        learn_uniform(model, widths=[0.1, 0.01], eta=[0.1, 0.01], **run)
 
 
 # ------------------------------------------------------------------------- argument checks
@@ -354,7 +404,7 @@ def test_learn_uniform_returns_one_table_and_reaches_the_centre_fixed_point():
     (dict(batch=0), "batch must be an integer >= 1"),
     (dict(max_steps=0), "max_steps must be an integer >= 1"),
     (dict(record_every=0), "record_every must be an integer >= 1"),
-    (dict(init=float("inf")), "init must be finite"),
+    (dict(init=float("inf")), "init must be a finite number"),
     (dict(behaviour="mean"), "behaviour must be one of"),
     (dict(seed=-1), "seed must be an integer >= 0"),
 ])
@@ -370,11 +420,11 @@ def test_bad_gamma_and_method_mismatch(car20):
         learn(abst, 1.0)
     with pytest.raises(ValueError, match="gamma=0.5"):
         learn(abst, 0.9, reference=ref)
-    centre = certq.abstract(abst.model, (20, 20), input_values=THREE, method="centre")
+    centre = certq.abstract(abst.model, (20, 20), input_values=THREE, enclosure="centre")
     with pytest.raises(ValueError, match="method='centre'.*learn_uniform"):
         learn(centre, GAMMA)
     with pytest.raises(ValueError, match="another abstraction"):
-        learn(certq.abstract(abst.model, (20, 20), input_values=THREE, method="interval"),
+        learn(certq.abstract(abst.model, (20, 20), input_values=THREE, enclosure="interval"),
               GAMMA, reference=ref)
     with pytest.raises(ValueError, match="another abstraction"):
         learn(abst, GAMMA, reference=solve(centre, GAMMA))

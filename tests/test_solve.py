@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib
 
 import numpy as np
 import pytest
@@ -11,9 +10,8 @@ import pytest
 import certq
 from certq.solution.bellman import Backup
 from certq.model.catalog import load_model
-from certq.solvers.value_iteration import SOLVERS, Reverse, game_cost, solve, steps_value
-
-solve_module = importlib.import_module("certq.solvers.value_iteration")  # certq.solve is also the function
+from certq.solvers import SOLVERS, Reverse, game_cost, solve, steps_value
+from certq.solvers import games as game_module
 
 THREE = [[-1.0], [0.0], [1.0]]
 
@@ -109,7 +107,7 @@ def test_game_equals_vi(name, gamma, request):
     # Within 1e-9 of the fixed point; starting from the worst value, pairs that never reach
     # the goal are at their fixed point from the start and the rest settle in finitely many
     # sweeps.
-    vi = solve(abst, gamma, method="vi", tol=1e-9 * (1 - gamma), init=-1 / (1 - gamma))
+    vi = solve(abst, gamma, solver="vi", tol=1e-9 * (1 - gamma), init=-1 / (1 - gamma))
     assert game.solver == "game" and vi.solver == "vi"
     np.testing.assert_allclose(game.q_low, vi.q_low, rtol=0, atol=1e-8)
     np.testing.assert_allclose(game.q_high, vi.q_high, rtol=0, atol=1e-8)
@@ -153,7 +151,7 @@ def test_worst_case_steps_are_the_low_controllers_reach_times(name, request):
 @pytest.fixture
 def native():
     """Skip where solve_kernel.c cannot be compiled: there is only the numpy path."""
-    if solve_module.kernel() is None:
+    if game_module.kernel() is None:
         pytest.skip("no C compiler (or CERTQ_NATIVE=0): the numpy path is the only one")
 
 
@@ -161,7 +159,7 @@ def _numpy_path(monkeypatch, run):
     """``run()`` with the compiled kernels switched off."""
     with monkeypatch.context() as m:
         m.setenv("CERTQ_NATIVE", "0")
-        assert solve_module.kernel() is None
+        assert game_module.kernel() is None
         return run()
 
 
@@ -196,7 +194,7 @@ def test_layers_of_a_hand_made_relation(monkeypatch):
         return rev.layers(start, solvable, last=True), rev.layers(start, solvable, last=False)
 
     runs = [_numpy_path(monkeypatch, games)]
-    if solve_module.kernel() is not None:
+    if game_module.kernel() is not None:
         runs += [games("entries"), games("records")]
     for got in runs:
         (low, low_cells), (high, high_cells) = got
@@ -213,7 +211,7 @@ def test_both_layouts_play_numpys_games(name, native, monkeypatch, request):
 
     def games(layout=None):
         rev = Reverse(abst.indptr, abst.indices, abst.n_cells, abst.n_inputs, layout)
-        return [*solve_module.worst_case(abst, rev), *solve_module._best_case(abst, rev)]
+        return [*game_module.worst_case(abst, rev), *game_module._best_case(abst, rev)]
 
     expected = _numpy_path(monkeypatch, games)
     for layout in ("entries", "records"):
@@ -235,7 +233,7 @@ def test_a_pair_with_more_successors_than_uint16_counts(fan_out, monkeypatch):
             start, solvable, last=True)[0]
 
     runs = [_numpy_path(monkeypatch, worst)]
-    if solve_module.kernel() is not None:
+    if game_module.kernel() is not None:
         runs += [worst("entries"), worst("records")]
     for steps in runs:
         assert steps[0] == 2 and np.all(steps[1:] == 1)
@@ -337,7 +335,7 @@ def test_native_residuals_are_backup_residuals(kind, avoid_abst, native):
     nan_low, nan_high = (q.copy() for q in tables[-1])
     nan_low[3, 1] = nan_high[4, 2] = np.nan
     for q_low, q_high in [*tables, (nan_low, nan_high)]:
-        np.testing.assert_array_equal(solve_module._residuals(backup, q_low, q_high),
+        np.testing.assert_array_equal(game_module._residuals(backup, q_low, q_high),
                                       backup.residuals(q_low, q_high))
 
 
@@ -351,7 +349,7 @@ def test_game_without_a_goal():
     worst = sol.backup.terminal.v_out
     assert worst == -1 / (1 - 0.8) and np.all(sol.q_low == worst) and np.all(sol.q_high == worst)
     assert np.all(sol.history["steps_low"] == -1)
-    vi = solve(abst, 0.8, method="vi", tol=1e-12)
+    vi = solve(abst, 0.8, solver="vi", tol=1e-12)
     np.testing.assert_allclose(vi.q_low, sol.q_low, rtol=0, atol=1e-10)
 
 
@@ -372,7 +370,7 @@ def test_auto_picks_the_game_only_where_it_applies(gym_abst, vdp_abst):
     cost, why = game_cost(Backup(vdp_abst, 0.9))
     assert cost is None and "constant" in why
     with pytest.raises(ValueError, match="does not apply: the reward"):
-        solve(vdp_abst, 0.9, method="game")
+        solve(vdp_abst, 0.9, solver="game")
 
 
 def test_the_game_needs_successors_only_on_live_pairs(avoid_abst):
@@ -395,7 +393,7 @@ def test_game_refused_for_other_terminal_values():
                         goal=base.goal, outside_value=-5.0, name="mc_out5")
     abst = certq.abstract(model, cells=[20, 20], input_values=THREE)
     with pytest.raises(ValueError, match="outside value -5.0"):
-        solve(abst, 0.9, method="game")
+        solve(abst, 0.9, solver="game")
     assert solve(abst, 0.9).solver == "vi"
     avoid = _avoid_model()
     model = certq.Model(avoid.x, avoid.u, avoid.next_state, avoid.state_bounds,
@@ -403,15 +401,15 @@ def test_game_refused_for_other_terminal_values():
                         name="mc_avoid3")
     abst = certq.abstract(model, cells=[20, 20], input_values=THREE)
     with pytest.raises(ValueError, match="avoid value -3.0"):
-        solve(abst, 0.9, method="game")
+        solve(abst, 0.9, solver="game")
 
 
 def test_unsound_baseline_is_solved_and_recorded():
     abst = certq.abstract(load_model("mountain_car_gym"), cells=[30, 30], input_values=THREE,
-                          method="centre")
+                          enclosure="centre")
     sol = solve(abst, 0.9)
     assert not sol.sound and sol.abstraction.method == "centre" and sol.solver == "game"
-    vi = solve(abst, 0.9, method="vi", tol=1e-12)
+    vi = solve(abst, 0.9, solver="vi", tol=1e-12)
     np.testing.assert_allclose(sol.q_low, vi.q_low, rtol=0, atol=1e-8)
 
 
@@ -436,8 +434,8 @@ def test_progress(vdp_abst):
     ({"iterations": -1}, "iterations"), ({"iterations": 2.0}, "iterations"),
     ({"iterations": True}, "iterations"), ({"max_iterations": 0}, "max_iterations"),
     ({"init": float("nan")}, "init"), ({"init": float("-inf")}, "init"), ({"init": "0"}, "init"),
-    ({"method": "dijkstra"}, "auto, vi, game"),
-    ({"method": "game", "iterations": 2}, "iterations= needs"),
+    ({"solver": "dijkstra"}, "auto, vi, game"),
+    ({"solver": "game", "iterations": 2}, "iterations= needs"),
 ])
 def test_bad_arguments(gym_abst, kwargs, match):
     args = {"gamma": 0.9, **kwargs}
@@ -450,3 +448,14 @@ def test_not_an_abstraction():
     with pytest.raises(TypeError, match="Abstraction"):
         solve("mountain_car", 0.9)
     assert SOLVERS == ("auto", "vi", "game")
+
+
+def test_method_is_the_deprecated_name_of_solver(vdp_abst):
+    with pytest.warns(DeprecationWarning, match="method= is deprecated, use solver="):
+        old = solve(vdp_abst, 0.9, method="vi", iterations=3)
+    new = solve(vdp_abst, 0.9, solver="vi", iterations=3)
+    assert old.solver == new.solver == "vi"
+    np.testing.assert_array_equal(old.q_low, new.q_low)
+    np.testing.assert_array_equal(old.q_high, new.q_high)
+    with pytest.raises(TypeError, match="give solver= only"):
+        solve(vdp_abst, 0.9, solver="vi", method="vi")

@@ -24,7 +24,7 @@ import pytest
 
 import certq
 from certq.model.catalog import load_model
-from certq.solvers.value_iteration import solve
+from certq.solvers import solve
 
 VALUES = np.array([[-1.0], [0.0], [1.0]])
 DEPTH = 6
@@ -101,7 +101,7 @@ class Lookahead:
 def case(request):
     model = _model(request.param)
     rng = np.random.default_rng(3)
-    absts = {m: certq.abstract(model, cells=CASES[request.param], input_values=VALUES, method=m)
+    absts = {m: certq.abstract(model, cells=CASES[request.param], input_values=VALUES, enclosure=m)
              for m in certq.METHODS}
     cells, X = _sample(absts["jacobian"], rng)
     return model, absts, cells, Lookahead(model, X)

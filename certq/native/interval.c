@@ -1,4 +1,6 @@
-/* The outward-rounded interval rules of certq/interval.py, in C, for compiled tapes.
+/* The outward-rounded interval rules of certq/inclusion (arithmetic.py, elementary.py,
+ * steps.py), in C, for compiled tapes; certq/inclusion/ops.py pairs each operation's numpy
+ * rule with its rule here.
  *
  * Each rule mirrors its numpy namesake operation for operation, so that both evaluators
  * agree bit for bit on IEEE operations (+ - * / sqrt and comparisons) and differ on library
@@ -7,7 +9,8 @@
  * one shape: operands (al, ah) and (bl, bh), result (*rl, *rh); it may set *j (the result may
  * jump on the box) and *u (the box leaves the operation's domain). The constants LIBM_ULPS,
  * MAXF, PI_HI, HALF_PI_HI, BIG_ANGLE, PI, HALF_PI, TWO_PI and SLACK are defined by
- * certq/compiled.py from the Python values, so that both evaluators use the same floats.
+ * certq/inclusion/codegen.py from the values of certq/inclusion/interval.py, so that both
+ * evaluators use the same floats.
  */
 #include <math.h>
 #include <stdint.h>
@@ -18,8 +21,7 @@ typedef unsigned char flag;
 #define ARGS double al, double ah, double bl, double bh, double *rl, double *rh, flag *j, flag *u
 #define UNUSED (void)bl; (void)bh; (void)j; (void)u
 
-static inline double nmin(double a, double b) { return a != a ? a : (b != b ? b : (a < b ? a : b)); }
-static inline double nmax(double a, double b) { return a != a ? a : (b != b ? b : (a > b ? a : b)); }
+/* nmin(a, b), nmax(a, b): NaN-propagating, b on ties, from certq/native/rounding.h */
 static inline double nclip(double x, double lo, double hi) { return nmin(nmax(x, lo), hi); }
 static inline double nmin4(double a, double b, double c, double d) { return nmin(nmin(a, b), nmin(c, d)); }
 static inline double nmax4(double a, double b, double c, double d) { return nmax(nmax(a, b), nmax(c, d)); }
@@ -28,7 +30,7 @@ static inline double nmax4(double a, double b, double c, double d) { return nmax
 
 static inline double spacing(double x) { return fabs(nextafter(x, copysign(INFINITY, x)) - x); }
 
-/* x lowered by ulps ulps; an overflowed +inf becomes a finite bound (interval._widen_down) */
+/* x lowered by ulps ulps; an overflowed +inf becomes a finite bound (interval.widen_down) */
 static inline double widen_down(double x, double ulps) {
     double r = x - ulps * spacing(x);
     if (!isfinite(r)) {
@@ -108,7 +110,7 @@ INCREASING(r_sinh, sinh, -INFINITY, INFINITY)
 INCREASING(r_tanh, tanh, -1.0, 1.0)
 INCREASING(r_asinh, asinh, -INFINITY, INFINITY)
 INCREASING(r_erf, erf, -1.0, 1.0)
-/* an increasing function defined on [lo_lim, hi_lim] (interval._increasing_on) */
+/* an increasing function defined on [lo_lim, hi_lim] (elementary._increasing_on) */
 #define INCREASING_ON(name, fn, lo_lim, hi_lim, open_lo, range_lo, range_hi) \
     RULE name(ARGS) { (void)bl; (void)bh; (void)j; \
         int empty = ((open_lo) ? (ah <= (lo_lim)) : (ah < (lo_lim))) || al > (hi_lim); \
@@ -165,7 +167,7 @@ static inline double ipow(double x, int n) {
     if (n == -1) return 1.0 / x;
     return pow(x, (double)n);
 }
-/* x**n for an integer constant n (interval._int_power) */
+/* x**n for an integer constant n (elementary._int_power) */
 static inline void r_powi(double al, double ah, int n, double *rl, double *rh, flag *u) {
     if (n == 0) { *rl = *rh = 1.0; return; }
     double pl = ipow(al, n), ph = ipow(ah, n);
@@ -192,7 +194,7 @@ RULE r_pow(ARGS) {
 }
 
 /* -------------------------------------------------------------------- trigonometry */
-/* whether [lo, hi] may hold phase + k * period (interval._holds_point) */
+/* whether [lo, hi] may hold phase + k * period (elementary._holds_point) */
 static inline int holds_point(double lo, double hi, double phase, double period) {
     double t_lo = (lo - phase) / period, t_hi = (hi - phase) / period;
     return floor(t_hi + SLACK) >= ceil(t_lo - SLACK);
@@ -269,8 +271,8 @@ RULE r_or(ARGS) {
     (void)u;
     truth(nonzero(al, ah) || nonzero(bl, bh), zero(al, ah) && zero(bl, bh), rl, rh, j);
 }
-/* c ? a : b with its flags: a branch counts only where it may be taken (inclusion._branch_flags,
- * interval.select); a branch that cannot be taken is masked out of the hull */
+/* c ? a : b with its flags: a branch counts only where it may be taken (evaluate._branch_flags,
+ * steps.select); a branch that cannot be taken is masked out of the hull */
 static inline void r_select(double cl, double ch, flag cj, flag cu, double al, double ah, flag aj,
                             flag au, double bl, double bh, flag bj, flag bu, double *rl,
                             double *rh, flag *j, flag *u) {

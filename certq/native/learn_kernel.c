@@ -1,10 +1,11 @@
 /* One step of certq.learn's batch of episodes (Algorithm 3, corrected), in C.
  *
  * The same operations, in the same order and with the same rounding, as the numpy step of
- * certq/learn.py (_NumpyStep), so that both give bit-identical tables for the same draws: the
- * uniform draws come from numpy's Generator, this code only consumes them. Every operation of
- * a target and of an update is rounded outward by one ulp (nextafter), down for q_low and up
- * for q_high; certq.native compiles it without fast-math or fused multiply-adds.
+ * certq/solvers/learning_steps.py (NumpyStep), so that both give bit-identical tables for the
+ * same draws: the uniform draws come from numpy's Generator, this code only consumes them.
+ * Every operation of a target and of an update is rounded outward by one ulp (nextafter), down
+ * for q_low and up for q_high; certq.native compiles it without fast-math or fused
+ * multiply-adds.
  *
  * A step: choose the input of every episode (epsilon-greedy on the behaviour table), keep the
  * last occurrence of each pair, back up every such pair from the tables as they were before
@@ -17,8 +18,8 @@
  * not on arithmetic. Hence the layout: what a pair needs in 32 bytes (pair_t); the rows of both
  * tables of a cell and its terminal values in one cache line (q); both values of a cell side by
  * side (value_t). And each loop prefetches AHEAD iterations early, one link of the chain per
- * distance. nextafter is one step of the bit pattern (certq/rounding.h): libm's costs a quarter
- * of the step.
+ * distance. nextafter is one step of the bit pattern (certq/native/rounding.h): libm's costs a
+ * quarter of the step.
  */
 
 #include <math.h>
@@ -59,21 +60,11 @@ typedef struct {
 #define AHEAD 16
 #define FETCH(ptr) __builtin_prefetch(ptr)
 
-/* numpy's minimum and maximum (NaN propagates), fmin and fmax (NaN is ignored): a on ties.
- * The comparison of numbers compiles to minsd / maxsd, without a branch to mispredict; the
- * NaN tests are branches that never fire in practice. */
-static inline double np_minimum(double a, double b) {
-    const double m = b < a ? b : a;
-    return isnan(a) ? a : isnan(b) ? b : m;
-}
-static inline double np_maximum(double a, double b) {
-    const double m = b > a ? b : a;
-    return isnan(a) ? a : isnan(b) ? b : m;
-}
+/* numpy's fmin and fmax (NaN is ignored): a on ties. numpy's minimum and maximum (NaN
+ * propagates) are nmin_first and nmax_first, a on ties too (numpy may order two zeros either
+ * way), and up(x), down(x) the one ulp of outward rounding: both from certq/native/rounding.h. */
 static inline double np_fmin(double a, double b) { return isnan(a) ? b : b < a ? b : a; }
 static inline double np_fmax(double a, double b) { return isnan(a) ? b : b > a ? b : a; }
-
-/* up(x), down(x): one ulp of outward rounding, from certq/rounding.h */
 
 /* max_a q(s, a) of one row into *v and, if arg, its first argmax into *arg (as _best). */
 static inline void refresh(const double *row, int64_t n_in, double *v, int32_t *arg) {
@@ -81,7 +72,7 @@ static inline void refresh(const double *row, int64_t n_in, double *v, int32_t *
     int32_t where = 0;
     for (int64_t j = 1; j < n_in; j++) {
         if (row[j] > best) where = (int32_t)j;
-        best = np_maximum(best, row[j]);
+        best = nmax_first(best, row[j]);
     }
     *v = best;
     if (arg) *arg = where;
@@ -140,8 +131,8 @@ int64_t learn_step(learn_ctx *c, int64_t n) {
             if (r->count > 0) {
                 double worst = value[succ[0]].low, best = value[succ[0]].high;
                 for (int32_t k = 1; k < r->count; k++) {
-                    worst = np_minimum(worst, value[succ[k]].low);
-                    best = np_maximum(best, value[succ[k]].high);
+                    worst = nmin_first(worst, value[succ[k]].low);
+                    best = nmax_first(best, value[succ[k]].high);
                 }
                 t_low = down(r->g_low + down(gamma * worst));
                 t_high = up(r->g_high + up(gamma * best));

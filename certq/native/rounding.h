@@ -1,5 +1,5 @@
-/* One ulp of outward rounding, shared by every compiled kernel: certq.native puts this
- * before each source it compiles.
+/* What every compiled kernel shares: one ulp of outward rounding, and the minimum and maximum
+ * that propagate NaN. certq.native puts this before each source it compiles.
  *
  * up(x) and down(x) are nextafter(x, +inf) and nextafter(x, -inf) as one step of the bit
  * pattern, without the library call (as integers, the patterns of the positive floats increase
@@ -21,3 +21,19 @@ static inline double up(double x) {
 }
 
 static inline double down(double x) { return -up(-x); }
+
+/* Minimum and maximum that propagate NaN as numpy's minimum and maximum do (C's fmin and fmax
+ * drop it): a NaN operand is the result, a if both are (nan_or). Two equal numbers differ only
+ * as -0.0 and +0.0, so which one returns is part of the name:
+ *   nmin, nmax give b on ties (as numpy's x86 loops do), for the rules of interval.c;
+ *   nmin_first, nmax_first give a, for learn_kernel.c (whose values only feed gamma * v, and
+ *   up and down round either zero alike).
+ * The comparison compiles to minsd / maxsd, without a branch to mispredict; the NaN tests are
+ * branches that never fire in practice. */
+static inline double nan_or(double a, double b, double m) {
+    return isnan(a) ? a : isnan(b) ? b : m;
+}
+static inline double nmin(double a, double b) { return nan_or(a, b, a < b ? a : b); }
+static inline double nmax(double a, double b) { return nan_or(a, b, a > b ? a : b); }
+static inline double nmin_first(double a, double b) { return nan_or(a, b, b < a ? b : a); }
+static inline double nmax_first(double a, double b) { return nan_or(a, b, b > a ? b : a); }

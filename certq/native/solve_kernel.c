@@ -2,9 +2,9 @@
  * games, and the residuals of one outward-rounded Bellman sweep.
  *
  * Each function computes exactly what its numpy counterpart computes (Reverse and
- * Reverse.layers in certq/solve.py, Backup.residuals in certq/bellman.py), with the same
- * rounded floating-point operations, so that both paths give identical results; certq.native
- * compiles this without fast-math or fused multiply-adds. Pairs are
+ * Reverse.layers in certq/solvers/games.py, Backup.residuals in certq/solution/bellman.py),
+ * with the same rounded floating-point operations, so that both paths give identical results;
+ * certq.native compiles this without fast-math or fused multiply-adds. Pairs are
  * p = cell * n_in + input; successor ids are the cells, then OUTSIDE (n_cells) and GOAL
  * (n_cells + 1).
  */
@@ -17,7 +17,7 @@ static inline int64_t row(const void *indptr, int64_t wide, int64_t p) {
     return wide ? ((const int64_t *)indptr)[p] : ((const int32_t *)indptr)[p];
 }
 
-/* The reverse relation in one of two layouts; Reverse in certq/solve.py chooses.
+/* The reverse relation in one of two layouts; Reverse in certq/solvers/games.py chooses.
  *
  * Entries: ptr[v] .. ptr[v + 1] of pairs lists the pairs with successor v in increasing order,
  * one per entry of the relation (a repeated successor, repeated), as numpy's sort gives them.

@@ -14,16 +14,9 @@ from functools import cached_property
 
 import numpy as np
 
+from certq._checks import check_gamma
 from certq.abstraction import Abstraction, concat_ranges
 from certq.inclusion import down, up
-
-
-def check_gamma(gamma: object) -> float:
-    """gamma must lie in (0, 1): Theorem 2's contraction."""
-    if isinstance(gamma, bool) or not isinstance(gamma, (int, float, np.floating)) \
-            or not 0.0 < float(gamma) < 1.0:
-        raise ValueError(f"gamma must be a number in (0, 1), got {gamma!r}")
-    return float(gamma)
 
 
 @dataclass(frozen=True)
@@ -163,7 +156,8 @@ class Backup:
         return self._combine(low, high, pairs)
 
     def residuals(self, q_low: np.ndarray, q_high: np.ndarray) -> tuple[float, float]:
-        """max |q - T q| of each table: the distance to its fixed point is at most this/(1-gamma)."""
+        """max |q - T q| of each table: the distance to its fixed point is at most
+        this / (1 - gamma)."""
         nl, nh = self.sweep(q_low, q_high)
         return max_change(nl, q_low), max_change(nh, q_high)
 

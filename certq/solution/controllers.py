@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from certq._checks import check_choice
 from certq.abstraction import Abstraction
 
 KINDS = ("low", "high", "certified")
@@ -27,8 +28,7 @@ CERTIFIED_TOLERANCE = 1e-9
 
 def policy(q_low: np.ndarray, q_high: np.ndarray, kind: str) -> np.ndarray:
     """Input id per cell, (n_cells,), for one of ``KINDS``."""
-    if kind not in KINDS:
-        raise ValueError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}")
+    check_choice(kind, "kind", KINDS)
     if kind == "low":
         return np.argmax(q_low, axis=1)
     if kind == "high":

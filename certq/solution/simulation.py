@@ -8,12 +8,12 @@ A run also stops after ``steps`` inputs. Many starts run together, vectorised ov
 
 from __future__ import annotations
 
-import numbers
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
+from certq._checks import check_count, check_instance
 from certq.model import Model
 
 
@@ -70,10 +70,8 @@ def simulate(model: Model, controller: Callable[[np.ndarray], np.ndarray], x0: n
     ``x0`` of shape (n,) gives a :class:`Trajectory`; (N, n) gives a :class:`BatchTrajectory`
     of N runs simulated together (``batch[i]`` is the i-th as a Trajectory).
     """
-    if not isinstance(model, Model):
-        raise TypeError(f"model must be a certq.Model, got {type(model).__name__}")
-    if isinstance(steps, bool) or not isinstance(steps, numbers.Integral) or steps < 0:
-        raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
+    check_instance(model, Model, "model")
+    steps = check_count(steps, "steps", 0)
     x0 = np.asarray(x0, float)
     if x0.ndim not in (1, 2) or x0.shape[-1] != model.n:
         raise ValueError(f"x0 must have shape ({model.n},) or (N, {model.n}), got {x0.shape}")

@@ -11,6 +11,7 @@ from functools import cached_property
 
 import numpy as np
 
+from certq._checks import check_instance
 from certq._version import VERSION
 from certq.abstraction import Abstraction
 from certq.solution.bellman import Backup, sound_shift
@@ -73,8 +74,8 @@ class Solution:
         return sound_shift(self.q_high, self.residual_high, self.gamma, "high")
 
     def controller(self, kind: str = "low") -> Controller:
-        """The refined state feedback of one of ``certq.solution.controllers.KINDS``; "low" (argmax of
-        q_low) is the one the reach certificate speaks of."""
+        """The refined state feedback of one of ``certq.solution.controllers.KINDS``; "low"
+        (argmax of q_low) is the one the reach certificate speaks of."""
         return Controller(self.abstraction, policy(self.q_low, self.q_high, kind), kind)
 
     # -------------------------------------------------------------------- files
@@ -105,8 +106,7 @@ class Solution:
         Raises ValueError if the file is damaged or not a certq solution, or if the model,
         grid, input set, method or relation of ``abst`` differ from the saved ones.
         """
-        if not isinstance(abst, Abstraction):
-            raise TypeError(f"abst must be a certq.Abstraction, got {type(abst).__name__}")
+        check_instance(abst, Abstraction, "abst")
         name = os.fspath(path)
         try:
             data = np.load(path, allow_pickle=False)

@@ -1,49 +1,32 @@
-"""Exact solution of the two tables: value iteration, or two graph games in one pass each.
+"""Exact solution of the two tables: the entry point, and value iteration.
 
-``solve(abst, gamma)`` iterates the outward-rounded operators of :mod:`certq.solution.bellman` until the
-tables stop moving (``"vi"``), or runs ``iterations=k`` sweeps exactly: Theorem 3 holds for
-every iterate. When every live pair costs the same ``c < 0`` and leaving or entering an avoid
-box is worth ``c / (1 - gamma)`` (the default "as bad as anything"), a value is a function of a
-number of steps, ``V(T) = c (1 - gamma^T) / (1 - gamma)``, and the two fixed points are
-time-to-goal games (``"game"``), solved as SCOTS does, without iterating to a tolerance:
-
-* ``q_low``: min over inputs, max over successors (the worst case). A pair is resolved when its
-  last successor is; per-pair counters of unresolved successors, one layer per step.
-* ``q_high``: min over inputs and successors (the best case), a breadth-first search.
-
-OUTSIDE never resolves, GOAL is resolved at step 0. Both run backwards over the relation read
-backwards (the predecessor pairs of each successor), layer by layer: in C by
-``solve_kernel.c`` where a compiler is found (:mod:`certq.native`), else vectorised per layer
-in numpy. Both paths give identical tables; so do the residuals' sweep, by the same kernel or
-by :meth:`certq.solution.bellman.Backup.residuals`.
+``solve(abst, gamma)`` iterates the outward-rounded operators of :mod:`certq.solution.bellman`
+until the tables stop moving (``"vi"``), or runs ``iterations=k`` sweeps exactly: Theorem 3
+holds for every iterate. Where every live pair costs the same ``c < 0`` and the terminal values
+are the defaults, the fixed points are time-to-goal games instead (``"game"``,
+:mod:`certq.solvers.games`), solved in one pass each.
 """
 
 from __future__ import annotations
 
-import ctypes
 import math
-import numbers
 import warnings
-from functools import cached_property
-from importlib import resources
-from typing import Callable
 
 import numpy as np
 
-from certq import native
+from certq._checks import (Progress, check_choice, check_count, check_gamma, check_instance,
+                           check_real, renamed)
 from certq._executors import executor
-from certq.abstraction import Abstraction, concat_ranges
-from certq.solution import Solution
-from certq.solution.bellman import Backup, check_gamma, max_change
-
-Progress = Callable[[int, int], None]
-SOLVERS = ("auto", "vi", "game")
+from certq.abstraction import Abstraction
+from certq.solution import Backup, Solution, max_change
+from certq.solvers.games import game_cost, solve_game
+from certq.solvers.names import SOLVERS
 
 
 def solve(abst: Abstraction, gamma: float, *, tol: float = 1e-9, iterations: int | None = None,
-          init: float = 0.0, max_iterations: int = 100_000, method: str = "auto",
-          progress: Progress | None = None, backend: str = "numpy",
-          client: object = None) -> Solution:
+          init: float = 0.0, max_iterations: int = 100_000, solver: str | None = None,
+          progress: Progress | None = None, backend: str = "numpy", client: object = None,
+          method: str | None = None) -> Solution:
     """q_low and q_high of an abstraction, with their residuals max |q - T q|.
 
     Args:
@@ -54,13 +37,14 @@ def solve(abst: Abstraction, gamma: float, *, tol: float = 1e-9, iterations: int
         init: the Bellman part of the 0-th iterates.
         max_iterations: sweeps at most; reaching it warns (the tables are still sound through
             ``Solution.sound_low`` / ``sound_high``).
-        method: ``"game"`` (constant negative cost, default terminal values; refused
-            otherwise), ``"vi"``, or ``"auto"``: the game where it applies and ``iterations``
-            is not given.
+        solver: one of ``SOLVERS`` (default ``"auto"``): ``"game"`` (constant negative cost,
+            default terminal values; refused otherwise), ``"vi"``, or ``"auto"``: the game
+            where it applies and ``iterations`` is not given.
         progress: called as ``progress(sweeps_done, total)`` after each sweep, ``total`` being
             ``iterations`` or ``max_iterations``, and once at the end as ``(done, done)``.
         backend / client: ``"dask"`` runs the value iteration (``"auto"`` or ``"vi"``) over
             blocks of rows on the workers of ``client`` (:mod:`certq.backends.dask`).
+        method: the deprecated name of ``solver``.
 
     Value iteration returns the last iterate ``q^(k)`` whose change ``|T q^(k) - q^(k)|`` was
     within ``tol``: that change is its residual, and ``iterations = k``, so the result equals
@@ -71,49 +55,45 @@ def solve(abst: Abstraction, gamma: float, *, tol: float = 1e-9, iterations: int
     allows at best (-1: never). Value iteration records each sweep's ``change_low`` and
     ``change_high``.
     """
-    if not isinstance(abst, Abstraction):
-        raise TypeError(f"abst must be a certq.Abstraction, got {type(abst).__name__}")
+    solver = renamed(solver, method, "solver", "method", "auto")
+    check_instance(abst, Abstraction, "abst")
     gamma = check_gamma(gamma)
-    if isinstance(tol, bool) or not isinstance(tol, numbers.Real) or not 0 < tol < math.inf:
-        raise ValueError(f"tol must be a positive finite number, got {tol!r}")
-    if iterations is not None:
-        iterations = _count(iterations, "iterations", 0)
-    max_iterations = _count(max_iterations, "max_iterations", 1)
-    if isinstance(init, bool) or not isinstance(init, numbers.Real) or not math.isfinite(init):
-        raise ValueError(f"init must be a finite number, got {init!r}")
-    init = float(init)
-    if method not in SOLVERS:
-        raise ValueError(f"method must be one of {', '.join(SOLVERS)}, got {method!r}")
+    tol = check_real(tol, "tol", finite=True, positive=True)
+    iterations = None if iterations is None else check_count(iterations, "iterations", 0)
+    max_iterations = check_count(max_iterations, "max_iterations", 1)
+    init = check_real(init, "init", finite=True)
+    check_choice(solver, "solver", SOLVERS)
     elsewhere = executor(backend, client)
     if elsewhere is not None:
         return elsewhere.solve(abst, gamma, tol=tol, iterations=iterations, init=init,
-                               max_iterations=max_iterations, method=method, progress=progress,
+                               max_iterations=max_iterations, method=solver, progress=progress,
                                client=client)
-    backup = Backup(abst, gamma)
-    if method == "game" and iterations is not None:
-        raise ValueError("method='game' computes the fixed point; iterations= needs method='vi' "
+    return _solve_here(Backup(abst, gamma), solver, tol, iterations, init, max_iterations,
+                       progress)
+
+
+def _solve_here(backup: Backup, solver: str, tol: float, iterations: int | None, init: float,
+                max_iterations: int, progress: Progress | None) -> Solution:
+    """:func:`solve` in this process, its arguments checked: the games where they apply and
+    are asked for, else value iteration to ``tol`` or for exactly ``iterations`` sweeps."""
+    if solver == "game" and iterations is not None:
+        raise ValueError("solver='game' computes the fixed point; iterations= needs solver='vi' "
                          "or 'auto'")
-    if method != "vi" and iterations is None:
+    if solver != "vi" and iterations is None:
         cost, reason = game_cost(backup)
         if cost is not None:
-            return _solve_game(backup, cost, init, progress)
-        if method == "game":
-            raise ValueError(f"method='game' does not apply: {reason}")
+            return solve_game(backup, cost, init, progress)
+        if solver == "game":
+            raise ValueError(f"solver='game' does not apply: {reason}")
     if iterations is not None:
         return _value_iteration(backup, init, -math.inf, iterations, progress)
-    sol = _value_iteration(backup, init, float(tol), max_iterations, progress)
+    sol = _value_iteration(backup, init, tol, max_iterations, progress)
     if max(sol.residual_low, sol.residual_high) > tol:
         warnings.warn(f"value iteration stopped at max_iterations={max_iterations} with "
                       f"residuals {sol.residual_low:.3g} (low) and {sol.residual_high:.3g} "
                       f"(high), above tol={tol:g}; use sound_low / sound_high, or raise "
-                      f"max_iterations", RuntimeWarning, stacklevel=2)
+                      f"max_iterations", RuntimeWarning, stacklevel=3)
     return sol
-
-
-def _count(value: object, name: str, least: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < least:
-        raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
-    return int(value)
 
 
 def _value_iteration(backup: Backup, init: float, tol: float, limit: int,
@@ -137,270 +117,3 @@ def _value_iteration(backup: Backup, init: float, tol: float, limit: int,
     return Solution(backup.abstraction, backup.gamma, q_low, q_high, "vi", k,
                     float(changes[0, k]), float(changes[1, k]), init,
                     {"change_low": changes[0, :k].copy(), "change_high": changes[1, :k].copy()})
-
-
-# ----------------------------------------------------------------------------- the games
-def game_cost(backup: Backup) -> tuple[float | None, str]:
-    """The constant cost c < 0 when the games solve the tables exactly, else (None, why not)."""
-    abst = backup.abstraction
-    live = ~abst.terminal
-    if not live.any():
-        return None, "every cell is terminal"
-    dead = abst.terminal[:, None]  # masks, not copies of the live rows: cheaper
-
-    def holds(where: np.ndarray) -> bool:
-        """Whether a (n_cells, n_inputs) mask holds on every live pair; in place, as at 1e7
-        pairs each temporary is fresh memory."""
-        where |= dead
-        return bool(where.all())
-
-    c = float(abst.g_low[np.argmax(live), 0])
-    if not (c < 0 and holds(abst.g_low == c) and holds(abst.g_high == c)):
-        return None, ("the reward bounds are not one negative constant on every non-terminal "
-                      "pair")
-    has_successors = (abst.indptr[1:] != abst.indptr[:-1]).reshape(dead.size, -1)
-    if not holds(has_successors):
-        return None, "some non-terminal pair has no successors"
-    worst = c / (1.0 - backup.gamma)
-    term = backup.terminal
-    if term.v_out != worst:
-        return None, f"the outside value {term.v_out!r} is not c / (1 - gamma) = {worst!r}"
-    if abst.avoid_meets.any() and term.v_avoid != worst:
-        return None, f"the avoid value {term.v_avoid!r} is not c / (1 - gamma) = {worst!r}"
-    return c, ""
-
-
-def steps_value(steps: np.ndarray, cost: float, gamma: float) -> np.ndarray:
-    """V(T) = c (1 - gamma^T) / (1 - gamma), to a few ulps; T = inf gives c / (1 - gamma).
-
-    ``1 - gamma^T`` is ``-expm1(T log gamma)``, which keeps its relative accuracy for small T.
-    """
-    return cost * -np.expm1(np.asarray(steps, float) * math.log(gamma)) / (1.0 - gamma)
-
-
-class Reverse:
-    """The relation read backwards, the predecessor pairs of each successor id (cells, then
-    OUTSIDE and GOAL), with the layers of the two games on it. certq.reach runs the worst case
-    on the relation of a fixed policy (one input per cell).
-
-    Two layouts; ``pending`` counts the successors of each pair in both.
-
-    * ``"entries"``, a CSR: ``pairs[ptr[v]:ptr[v + 1]]`` lists the pairs of successor v in
-      increasing order, one per entry of the relation (4 bytes each). Compiled by a counting
-      sort where :func:`kernel` finds a compiler, else by numpy's sort: the same arrays.
-    * ``"records"`` (compiled only): in ``ptr[v]:ptr[v + 1]``, records (``blocks``, ``masks``)
-      of 64 consecutive pairs and a bit per pair that lists v, 12 bytes however many of the 64
-      do, and 24 while they are built (in block order, then by node). Repeated successors count
-      once in ``pending``.
-
-    By default the kernel takes records when a sample of blocks shows more than
-    ``RECORD_ENTRIES`` entries per record: there their 24 bytes cost less than 4 an entry,
-    and the games walk fewer steps (SCOTS's vehicle: 7, a cell's 49 inputs share successors).
-    Else entries (cart-pole: 2). Both give the same games. Pair ids are int32: at most
-    2**31 - 1 pairs.
-    """
-
-    RECORD_ENTRIES = 6
-    SAMPLE_BLOCKS = 4096
-
-    def __init__(self, indptr: np.ndarray, indices: np.ndarray, n_cells: int, n_in: int,
-                 layout: str | None = None) -> None:
-        n_pairs, n_nodes = indptr.size - 1, n_cells + 2
-        if n_pairs > np.iinfo(np.int32).max:
-            raise ValueError(f"{n_pairs:,} pairs: the games index pairs with int32")
-        self.n_cells, self.n_in, self.n_pairs = n_cells, n_in, n_pairs
-        self._kernel = kernel()
-        if layout not in (None, "entries", "records") or \
-                (layout == "records" and self._kernel is None):
-            raise ValueError(f"layout must be 'entries', 'records' (compiled) or None, "
-                             f"got {layout!r}")
-        self.ptr = np.empty(n_nodes + 1, np.int64)
-        self.pairs: np.ndarray | None = None
-        self.blocks: np.ndarray | None = None
-        self.masks: np.ndarray | None = None
-        if self._kernel is None:
-            # Entries of each pair; int64, where np.subtract.at has its fast loop.
-            self.pending = np.diff(indptr).astype(np.int64)
-            # One sort of (successor, pair) keys; the low bits give the pairs back.
-            bits = max(n_pairs - 1, 1).bit_length()
-            keys = indices.astype(np.int64) << bits
-            keys |= np.repeat(np.arange(n_pairs, dtype=np.int64), self.pending)
-            keys.sort()
-            self.ptr[:] = np.searchsorted(keys, np.arange(n_nodes + 1, dtype=np.int64) << bits)
-            self.pairs = (keys & ((1 << bits) - 1)).astype(np.int32)
-            return
-        relation, lib = _c_relation(indptr, indices), self._kernel
-        n_blocks = -(-n_pairs // 64)
-        if layout is None:
-            counts = np.zeros(2, np.int64)
-            lib.sample(_i64(n_pairs), *relation, _i64(n_nodes),
-                       _i64(max(n_blocks // self.SAMPLE_BLOCKS, 1)),
-                       _data(np.empty(n_nodes, np.int32)), _data(counts))
-            layout = "records" if counts[1] > self.RECORD_ENTRIES * counts[0] else "entries"
-        self.pending = np.empty(n_pairs, np.int32)
-        if layout == "entries":
-            self.pairs = np.empty(indices.size, np.int32)
-            lib.entries(_i64(n_pairs), *relation, _i64(n_nodes), _data(self.ptr),
-                        _data(np.empty(n_nodes, np.int64)), _data(self.pairs),
-                        _data(self.pending))
-            return
-        # At most one record per entry: the pages past the records are never touched.
-        node, bits = np.empty(indices.size, np.int32), np.empty(indices.size, np.uint64)
-        ends = np.empty(n_blocks, np.int64)
-        lib.records.restype = ctypes.c_int64
-        n_records = lib.records(
-            _i64(n_pairs), *relation, _i64(n_nodes), _data(np.empty(n_nodes, np.uint64)),
-            _data(np.empty(n_nodes, np.int32)), _data(self.ptr), _data(self.pending),
-            _data(node), _data(bits), _data(ends))
-        self.blocks = np.empty(n_records, np.int32)
-        self.masks = np.empty(n_records, np.uint64)
-        lib.place(_i64(n_blocks), _i64(n_nodes), _data(self.ptr),
-                  _data(np.empty(n_nodes, np.int64)), _data(node), _data(bits), _data(ends),
-                  _data(self.blocks), _data(self.masks))
-
-    @cached_property
-    def _narrow(self) -> bool:
-        """Whether every pair's pending count fits the compiled games' uint16 counters."""
-        return int(self.pending.max(initial=0)) <= np.iinfo(np.uint16).max
-
-    def of(self, nodes: np.ndarray) -> np.ndarray:
-        """Predecessor pairs of a set of nodes, concatenated (with repeats)."""
-        lo = self.ptr[nodes]
-        return self.pairs[concat_ranges(lo, self.ptr[nodes + 1] - lo)]
-
-    def layers(self, start: np.ndarray, solvable: np.ndarray,
-               last: bool) -> tuple[np.ndarray, np.ndarray]:
-        """Steps to the goal of every pair (int32) and cell (int64) in one game (-1: never).
-
-        ``start`` (n_cells,) marks the cells resolved at step 0 (GOAL is too), ``solvable``
-        the cells whose pairs may resolve: when their last successor is (``last``, the worst
-        case) or their first (the best case). A cell is resolved with its first pair.
-        """
-        n_in = self.n_in
-        solvable = np.repeat(solvable, n_in)
-        steps = np.full(self.n_pairs, -1, np.int32)
-        cell_steps = np.full(self.n_cells, -1, np.int64)
-        cell_steps[start] = 0
-        frontier = np.append(np.flatnonzero(start), self.n_cells + 1)
-        if self._kernel is not None:
-            layer = np.empty(self.n_cells + 2, np.int64)
-            layer[:frontier.size] = frontier
-            on_records = self.pairs is None
-            wait = np.empty(self.n_pairs if last or not on_records else 0,
-                            np.uint16 if self._narrow else np.int32)
-            self._kernel.layers(
-                _i64(self.n_pairs), _i64(n_in), _data(self.ptr), _data_or_null(self.pairs),
-                _data_or_null(self.blocks), _data_or_null(self.masks),
-                _data(solvable.view(np.uint8)), _data(self.pending), _i64(last), _data(wait),
-                _i64(self._narrow), _data(np.empty(-(-self.n_pairs // 64) if on_records else 0,
-                                             np.uint64)),
-                _data(steps), _data(cell_steps), _data(layer), _i64(frontier.size),
-                _data(np.empty_like(layer)))
-            return steps, cell_steps
-        pending = self.pending.copy() if last else None
-        t = 0
-        while frontier.size:
-            preds = self.of(frontier)
-            preds = preds[solvable[preds]]
-            if pending is not None:
-                np.subtract.at(pending, preds, 1)
-                pairs = preds[pending[preds] == 0]  # with repeats: the writes are idempotent
-            else:
-                pairs = preds[steps[preds] < 0]
-            t += 1
-            frontier = _resolve(pairs, t, n_in, steps, cell_steps)
-        return steps, cell_steps
-
-
-def _resolve(pairs: np.ndarray, t: int, n_in: int, steps: np.ndarray,
-             cell_steps: np.ndarray) -> np.ndarray:
-    """Mark pairs resolved at step t; their cells not resolved before form the next frontier."""
-    steps[pairs] = t
-    cells = pairs // n_in
-    frontier = np.unique(cells[cell_steps[cells] < 0])
-    cell_steps[frontier] = t
-    return frontier
-
-
-def worst_case(abst: Abstraction, rev: Reverse) -> tuple[np.ndarray, np.ndarray]:
-    """Steps to the goal each pair of ``rev``, and each cell, guarantees whatever the
-    successors (-1: never)."""
-    return rev.layers(abst.goal_inside & ~abst.avoid_meets, ~abst.terminal & ~abst.avoid_meets,
-                      last=True)
-
-
-def _best_case(abst: Abstraction, rev: Reverse) -> tuple[np.ndarray, np.ndarray]:
-    """Steps to the goal each pair, and each cell, allows with the luckiest successors
-    (-1: never)."""
-    at_goal = abst.goal_meets & ~abst.avoid_inside  # worth 0 in q_high: hi_term = 0
-    return rev.layers(at_goal, ~at_goal & ~abst.avoid_inside, last=False)
-
-
-def _residuals(backup: Backup, q_low: np.ndarray, q_high: np.ndarray) -> tuple[float, float]:
-    """``backup.residuals(q_low, q_high)``, by ``solve_kernel.c`` where it is compiled."""
-    lib = kernel()
-    if lib is None:
-        return backup.residuals(q_low, q_high)
-    abst, term = backup.abstraction, backup.terminal
-    tables = (*backup.values(q_low, q_high), abst.g_low, abst.g_high, term.lo_term,
-              term.hi_term)
-    out = np.empty(2)
-    lib.residuals(_i64(abst.n_cells), _i64(abst.n_inputs),
-                  *_c_relation(abst.indptr, abst.indices),
-                  *(_data(np.ascontiguousarray(a, float)) for a in tables),
-                  ctypes.c_double(backup.gamma), _data(np.ascontiguousarray(q_low, float)),
-                  _data(np.ascontiguousarray(q_high, float)), _data(out))
-    return float(out[0]), float(out[1])
-
-
-def kernel() -> ctypes.CDLL | None:
-    """The compiled ``solve_kernel.c``, or None (no C compiler, or ``CERTQ_NATIVE=0``)."""
-    return native.load(resources.files("certq.native").joinpath("solve_kernel.c").read_text(), "solve")
-
-
-def _c_relation(indptr: np.ndarray, indices: np.ndarray) -> tuple[object, object, object]:
-    """The kernels' three arguments for a CSR relation: its row pointers as stored if int32
-    or int64 (no copy of a large array), whether they are int64, and int32 successors."""
-    if indptr.dtype != np.int32:
-        indptr = indptr.astype(np.int64, copy=False)
-    return (_data(np.ascontiguousarray(indptr)), _i64(indptr.dtype == np.int64),
-            _data(np.ascontiguousarray(indices, np.int32)))
-
-
-def _data(a: np.ndarray) -> object:
-    """A C pointer to a contiguous array; it holds the array, so a temporary stays alive
-    through the call."""
-    return a.ctypes
-
-
-def _data_or_null(a: np.ndarray | None) -> object:
-    """:func:`_data`, or a NULL pointer for None."""
-    return ctypes.c_void_p() if a is None else _data(a)
-
-
-def _i64(n: int) -> ctypes.c_int64:
-    return ctypes.c_int64(n)
-
-
-def _solve_game(backup: Backup, cost: float, init: float, progress: Progress | None) -> Solution:
-    """Both fixed points from the two games, and their residuals from one sweep."""
-    abst, gamma = backup.abstraction, backup.gamma
-    shape = (abst.n_cells, abst.n_inputs)
-    rev = Reverse(abst.indptr, abst.indices, abst.n_cells, abst.n_inputs)
-    low_steps, low_cells = worst_case(abst, rev)
-    high_steps, high_cells = _best_case(abst, rev)
-    del rev  # its pages, freed now, are still warm when the tables take them
-    # V of each step count that occurs (the elementwise operations of steps_value on all
-    # pairs, on fewer of them), and the worst value last, where step -1 reads it.
-    top = int(max(low_steps.max(), high_steps.max(), 0))
-    value = np.append(steps_value(np.arange(top + 1), cost, gamma), backup.terminal.v_out)
-    q_low = value[low_steps].reshape(shape)
-    q_low[abst.goal_inside & ~abst.avoid_meets] = 0.0
-    q_high = value[high_steps].reshape(shape)
-    q_high[abst.goal_meets & ~abst.avoid_inside] = 0.0
-    res_low, res_high = _residuals(backup, q_low, q_high)
-    if progress is not None:
-        progress(1, 1)
-    longest = int(max(low_cells.max(), high_cells.max(), 0))
-    return Solution(abst, gamma, q_low, q_high, "game", longest, res_low, res_high, init,
-                    {"steps_low": low_cells, "steps_high": high_cells})

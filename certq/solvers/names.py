@@ -1,0 +1,19 @@
+"""The names of the solvers, defined once: what ``solve(solver=...)`` accepts, what learned
+tables record as ``Solution.solver``, and the choice a caller offers between the two sound ways
+to the tables (``certq.certify``, the CLI)."""
+
+SOLVERS = ("auto", "vi", "game")
+"""``solve(solver=...)``: ``"vi"`` value iteration; ``"game"`` the two time-to-goal games (one
+negative cost on every live pair, default terminal values); ``"auto"`` the games where they
+apply and ``iterations`` is not given, else value iteration. ``Solution.solver`` is then
+``"vi"`` or ``"game"``, what actually ran."""
+
+LEARNERS = ("q-learning", "uniform")
+"""``Solution.solver`` of learned tables: ``"q-learning"`` by :func:`certq.learn` (Algorithm 3,
+two tables, bounds through the residual shift), ``"uniform"`` by :func:`certq.learn_uniform`
+(Algorithm 2's baseline: one table of the unsound centre model, it bounds nothing)."""
+
+SOUND_SOLVERS = ("vi", "q-learning")
+"""The two ways to sound tables of a sound abstraction, for a caller that offers the choice:
+``"vi"`` is :func:`certq.solve` with ``solver="auto"`` (the exact games where they apply, else
+value iteration), ``"q-learning"`` is :func:`certq.learn`."""
