@@ -1,5 +1,5 @@
-"""Tests of certq.apriori: the corrected bound against exact iterate gaps, the paper's erratum,
-Theorem 4, and select_discretization."""
+"""Tests of certq.certificate.apriori and .discretization: the corrected bound against exact
+iterate gaps, the paper's erratum, Theorem 4, and select_discretization."""
 
 from __future__ import annotations
 
@@ -13,11 +13,12 @@ import pytest
 import certq
 from lipschitz_models import clip as _clip
 from lipschitz_models import contraction, van_der_pol
-from certq.certificate.apriori import (eps_apriori, eps_corrected, paper_bound, select_discretization,
-                           successor_spread, value_lipschitz)
+from certq.certificate.apriori import (eps_apriori, eps_corrected, paper_bound, successor_spread,
+                                       value_lipschitz)
+from certq.certificate.discretization import select_discretization
 from certq.certificate.lipschitz import lipschitz_constants
-from certq.solvers.value_iteration import solve
 from certq.certificate.stability import lipschitz_recursion
+from certq.solvers.value_iteration import solve
 
 HORIZONS = (1, 2, 5, 10, 20, 50)
 GAMMA = 0.9
@@ -54,7 +55,7 @@ def _sweep(make, grids):
     model = make()
     rows = []
     for c, inputs in itertools.product(grids, ({"inputs": (4,)}, {"input_values": [-1, 0, 1]})):
-        abst = certq.abstract(model, (c,) * model.n, method="hybrid", **inputs)
+        abst = certq.abstract(model, (c,) * model.n, enclosure="hybrid", **inputs)
         values = abst.inputs.centres if abst.inputs.is_finite_set else None
         L = lipschitz_constants(model, input_values=values)
         eta = max(float(np.max(h)) for h in abst.grid.half_widths)
@@ -107,7 +108,7 @@ def test_paper_bound_fails_on_a_constant_map() -> None:
     """
     x, u = ca.SX.sym("x"), ca.SX.sym("u")
     m = certq.Model(x, u, 0.55 + 0 * x, ([0], [1]), ([0], [0]), reward=x, name="constant")
-    abst = certq.abstract(m, (10,), input_values=[[0.0]], method="hybrid")
+    abst = certq.abstract(m, (10,), input_values=[[0.0]], enclosure="hybrid")
     L = lipschitz_constants(m, input_values=[[0.0]])
     assert L["L_fx"] == 0.0 and L["L_gx"] == 1.0
     for k in (1, 2, 5, 30):
@@ -124,8 +125,8 @@ def test_paper_bound_fails_on_a_constant_map() -> None:
 def test_unbounded_horizon_bounds_the_fixed_point() -> None:
     model = contraction()
     for kw in ({"inputs": (4,)}, {"input_values": [-1, 0, 1]}):
-        abst = certq.abstract(model, (80,), method="hybrid", **kw)
-        sol = solve(abst, GAMMA, method="vi", tol=1e-12)
+        abst = certq.abstract(model, (80,), enclosure="hybrid", **kw)
+        sol = solve(abst, GAMMA, solver="vi", tol=1e-12)
         limit = eps_corrected(abst, GAMMA, None)
         finite = eps_corrected(abst, GAMMA, 200)
         assert math.isfinite(limit.epsilon)
@@ -134,7 +135,7 @@ def test_unbounded_horizon_bounds_the_fixed_point() -> None:
 
 
 def test_spread_from_the_successor_indices() -> None:
-    abst = certq.abstract(linear(), (20, 20), input_values=[-1, 0, 1], method="hybrid")
+    abst = certq.abstract(linear(), (20, 20), input_values=[-1, 0, 1], enclosure="hybrid")
     spread = successor_spread(abst)
     width = 0.1
     for p in np.random.default_rng(0).choice(abst.n_pairs, 200):
@@ -191,9 +192,9 @@ def test_not_applicable_says_why() -> None:
     jac = certq.abstract(van_der_pol(), (20, 20), input_values=[-1, 0, 1])
     b = eps_corrected(jac, GAMMA, 5)
     assert b.epsilon == math.inf and "OUTSIDE" in b.reason and "hybrid" in b.reason
-    centre = certq.abstract(linear(), (20, 20), input_values=[-1, 0, 1], method="centre")
+    centre = certq.abstract(linear(), (20, 20), input_values=[-1, 0, 1], enclosure="centre")
     assert "over-approximate" in eps_corrected(centre, GAMMA, 5).reason
-    vdp = certq.abstract(van_der_pol(), (20, 20), input_values=[-1, 0, 1], method="hybrid")
+    vdp = certq.abstract(van_der_pol(), (20, 20), input_values=[-1, 0, 1], enclosure="hybrid")
     b = eps_corrected(vdp, GAMMA, None)  # gamma L_fx = 0.9 * 1.2 > 1
     assert b.epsilon == math.inf and "diverges" in b.reason
 
@@ -208,10 +209,10 @@ def test_selected_grid_meets_epsilon(make, epsilon: float, horizon, kw: dict) ->
     plan = select_discretization(model, epsilon, GAMMA, horizon,
                                  input_values=kw.get("input_values"))
     assert plan.epsilon <= epsilon and plan.target == epsilon
-    abst = certq.abstract(model, method="hybrid", **plan.abstract_kwargs())
+    abst = certq.abstract(model, enclosure="hybrid", **plan.abstract_kwargs())
     assert abst.n_pairs == plan.n_pairs
     if horizon is None:
-        exact = _gap(solve(abst, GAMMA, method="vi", tol=1e-12))
+        exact = _gap(solve(abst, GAMMA, solver="vi", tol=1e-12))
     else:
         exact = _gap(solve(abst, GAMMA, iterations=horizon))
     assert exact <= epsilon

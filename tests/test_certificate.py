@@ -1,11 +1,12 @@
 """Tests of certq.certify and Certificate: defaults on the gym mountain car, the report, the
-files, the LMI and paper-bound decisions, and argument checks."""
+files, the LMI and paper-bound decisions, argument checks and the renamed keywords."""
 
 from __future__ import annotations
 
 import json
 import math
 import time
+import warnings
 
 import casadi as ca
 import numpy as np
@@ -13,11 +14,10 @@ import pytest
 
 import certq
 from lipschitz_models import contraction, van_der_pol
-from certq.certificate.pipeline import Certificate, certify, default_cells, default_input_values
-from certq.certificate.lipschitz import lipschitz_constants
+from certq.certificate import (DEFAULT_CELLS, Certificate, certify, default_cells,
+                               default_input_values, lipschitz_constants, recursion_limit)
 from certq.solution.tables import Solution
 from certq.solvers.value_iteration import solve
-from certq.certificate.stability import recursion_limit
 
 START = ([-0.6, 0.0], [-0.4, 0.0])
 
@@ -100,7 +100,7 @@ def test_save_writes_every_file(gym, tmp_path) -> None:
 def test_lmi_and_paper_bound_on_a_contraction() -> None:
     """gamma L_fx = 0.45: the LMI is feasible; the corrected bound holds, the paper's does not."""
     model = contraction()
-    cert = certify(model, cells=(200,), method="hybrid", gamma=0.9, horizon=20)
+    cert = certify(model, cells=(200,), enclosure="hybrid", gamma=0.9, horizon=20)
     L = lipschitz_constants(model, input_values=cert.abstraction.inputs.centres)
     lmi = cert.lmi
     assert lmi["feasible"] is True and lmi["status"] == "optimal"
@@ -123,20 +123,20 @@ def test_lmi_and_paper_bound_on_a_contraction() -> None:
 
 
 def test_lmi_infeasible_when_the_recursion_diverges() -> None:
-    cert = certify(van_der_pol(), cells=(20, 20), method="hybrid", gamma=0.9, horizon=5)
+    cert = certify(van_der_pol(), cells=(20, 20), enclosure="hybrid", gamma=0.9, horizon=5)
     assert cert.lmi["feasible"] is False and cert.lmi["spectral_radius"] > 1
     assert "not feasible" in _words(cert.summary())
     assert cert.iterate_gap <= cert.epsilon_apriori < math.inf  # finite horizon: still a bound
-    limit = certify(van_der_pol(), cells=(20, 20), method="hybrid", gamma=0.9)
+    limit = certify(van_der_pol(), cells=(20, 20), enclosure="hybrid", gamma=0.9)
     assert limit.epsilon_apriori == math.inf and "diverges" in limit.apriori_reason
 
 
 def test_q_learning_tables_are_made_sound() -> None:
     model = contraction()
-    learned = certify(model, cells=(50,), method="hybrid", gamma=0.9, solver="q-learning",
+    learned = certify(model, cells=(50,), enclosure="hybrid", gamma=0.9, solver="q-learning",
                       episodes=300, max_steps=50)
     assert learned.solution.solver == "q-learning"
-    exact = solve(learned.abstraction, 0.9, method="vi", tol=1e-12)
+    exact = solve(learned.abstraction, 0.9, solver="vi", tol=1e-12)
     assert np.all(learned.solution.sound_low <= exact.q_low + 1e-9)
     assert np.all(learned.solution.sound_high >= exact.q_high - 1e-9)
     assert learned.epsilon >= np.max(exact.q_high - exact.q_low) - 1e-9
@@ -150,6 +150,7 @@ def test_start_box_is_reported() -> None:
 
 
 def test_defaults() -> None:
+    assert DEFAULT_CELLS == 160_000 and certq.certificate.DEFAULT_CELLS is DEFAULT_CELLS
     assert default_cells(2) == (400, 400)
     assert default_cells(3) == (54, 54, 54)
     assert default_cells(1) == (160_000,)
@@ -165,10 +166,10 @@ def test_defaults() -> None:
 
 @pytest.mark.parametrize(("kwargs", "error", "match"), [
     ({"solver": "sarsa"}, ValueError, "solver"),
-    ({"method": "centre"}, ValueError, "method"),
+    ({"enclosure": "centre"}, ValueError, "enclosure"),
     ({"gamma": 1.5}, ValueError, "gamma"),
     ({"gamma": 0}, ValueError, "gamma"),
-    ({"horizon": 0}, ValueError, "horizon"),
+    ({"horizon": -1}, ValueError, "horizon"),
     ({"horizon": 2.5}, ValueError, "horizon"),
     ({"L_A": -1.0}, ValueError, "L_A"),
     ({"L_A": math.inf}, ValueError, "L_A"),
@@ -182,3 +183,50 @@ def test_bad_arguments(kwargs: dict, error: type, match: str) -> None:
 def test_model_must_be_a_model() -> None:
     with pytest.raises(TypeError, match="certq.Model"):
         certify("mountain_car_gym")
+
+
+def test_horizon_zero_certifies_the_initial_tables() -> None:
+    """N = 0: the 0-th iterates are both the initial table, so every bound of them is 0."""
+    cert = certify(contraction(), cells=(50,), enclosure="hybrid", gamma=0.9, horizon=0)
+    assert cert.horizon == 0 and cert.iterate_gap == 0.0
+    assert cert.epsilon_apriori == 0.0 and cert.epsilon_paper == 0.0
+    assert cert.paper_violated == {"half_width": False, "width": False}
+    text = _words(cert.summary())
+    assert "horizon N = 0" in text and "over the 0-th iterates is at most 0" in text
+    assert "here it holds, the exact 0-th iterate gap is 0" in text
+
+
+def test_widths_and_input_widths_reach_the_abstraction() -> None:
+    """widths / input_widths are the largest cell widths: the box [-1, 1] in cells of width at
+    most 0.5 is 4 cells, its input box [-1, 1] in input cells of width at most 1 is 2."""
+    cert = certify(contraction(), widths=(0.5,), input_widths=(1.0,), enclosure="hybrid",
+                   gamma=0.9)
+    a = cert.abstraction
+    assert a.grid.shape == (4,) and a.inputs.grid.shape == (2,) and not a.inputs.is_finite_set
+    # The certificate's eta and mu stay the paper's half-widths (rounded up).
+    assert 0.25 <= cert.eta == pytest.approx(0.25) and 0.5 <= cert.mu == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize(("old", "new", "value", "others"), [
+    ("method", "enclosure", "hybrid", {"cells": (4,)}),
+    ("eta", "widths", (0.5,), {"enclosure": "hybrid"}),
+    ("mu", "input_widths", (1.0,), {"cells": (4,), "enclosure": "hybrid"}),
+])
+def test_old_keyword_names_still_work_with_a_warning(old: str, new: str, value: object,
+                                                     others: dict) -> None:
+    with pytest.warns(DeprecationWarning, match=f"{old}= is deprecated, use {new}="):
+        by_old = certify(contraction(), gamma=0.9, **others, **{old: value})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)
+        by_new = certify(contraction(), gamma=0.9, **others, **{new: value})
+    assert by_old.abstraction.digest == by_new.abstraction.digest
+    assert by_old.abstraction.method == "hybrid" and by_old.epsilon == by_new.epsilon
+    with pytest.raises(TypeError, match=f"give {new}= only"):
+        certify(contraction(), gamma=0.9, **others, **{old: value, new: value})
+
+
+def test_an_error_names_the_keyword_as_given() -> None:
+    with pytest.warns(DeprecationWarning), pytest.raises(ValueError, match="^method must be"):
+        certify(contraction(), cells=(10,), method="centre")
+    with pytest.raises(ValueError, match="^enclosure must be one of .*, got 'centre'"):
+        certify(contraction(), cells=(10,), enclosure="centre")

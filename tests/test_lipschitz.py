@@ -1,4 +1,5 @@
-"""Tests of certq.lipschitz: exact constants of linear maps, sampled soundness, inf with reasons."""
+"""Tests of certq.certificate.lipschitz: exact constants of linear maps, sampled soundness, inf
+with reasons."""
 
 from __future__ import annotations
 

@@ -14,11 +14,11 @@ import certq
 from certq.solution.controllers import policy
 from certq.certificate.reach import reach_steps, region_cells, region_steps
 from certq.solution.simulation import simulate
-from certq.solvers.value_iteration import solve
+from certq.solvers import solve
 
 GAMMA = 0.99
 START = ([-0.6, 0.0], [-0.4, 0.0])  # gymnasium's start states
-solve_module = importlib.import_module("certq.solvers.value_iteration")  # certq.solve is also the function
+solve_module = importlib.import_module("certq.solvers.games")  # the games and their kernel
 
 
 def _shift_model(shift: float, goal=([-1.0], [0.1]), avoid=()) -> certq.Model:
@@ -163,6 +163,6 @@ def test_bad_arguments() -> None:
         reach_steps(abst, np.ones(10, np.int64))
     with pytest.raises(TypeError, match="Abstraction"):
         reach_steps("abst", np.zeros(10, np.int64))
-    centre = certq.abstract(_shift_model(0.25), (10,), input_values=[[0.0]], method="centre")
+    centre = certq.abstract(_shift_model(0.25), (10,), input_values=[[0.0]], enclosure="centre")
     with pytest.raises(ValueError, match="over-approximate"):
         reach_steps(centre, _one_input(centre))

@@ -1,4 +1,5 @@
-"""Tests of certq.stability: the Eq. 20 recursion, its limit, and the Theorem 6 LMI."""
+"""Tests of certq.certificate.stability: the Eq. 20 recursion, its limit (upper bounds of the
+exact ones), and the Theorem 6 LMI."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
+from certq.certificate.rounding import add_up, mul_up
 from certq.certificate.stability import (
     LmiResult,
     lipschitz_recursion,
@@ -173,6 +175,64 @@ def test_infinite_constants_propagate_without_nan() -> None:
     assert np.all(np.isfinite(rows[:, 0])) and np.all(np.isinf(rows[1:, 1]))
     assert recursion_limit(0.5, 0.1, 1.0, inf, 0.9) == (pytest.approx(1 / 0.55), inf)
     assert recursion_limit(inf, 0.1, 1.0, 1.0, 0.9) == (inf, inf)
+
+
+def test_products_round_up_only_when_inexact() -> None:
+    assert mul_up(2.0, 5.0) == 10.0 and mul_up(0.5, 0.25) == 0.125  # exact: kept
+    assert 3 * 0.3 < 0.9 and Fraction(3 * 0.3) < 3 * Fraction(0.3)  # nearest rounds down...
+    assert mul_up(3.0, 0.3) == 0.9 and Fraction(0.9) >= 3 * Fraction(0.3)  # ...mul_up up
+    assert Fraction(0.1 * 3) > 3 * Fraction(0.1) and mul_up(0.1, 3.0) == 0.1 * 3  # already up
+    assert mul_up(0.0, math.inf) == 0.0 and mul_up(math.inf, 0.5) == math.inf
+    assert mul_up(1e-200, 1e-200) == 5e-324  # underflow: the smallest positive float
+    assert mul_up(1e200, 1e200) == math.inf
+    assert add_up(0.0, 0.1, 0.0) == 0.1
+    assert Fraction(add_up(0.1, 0.2)) > Fraction(0.1) + Fraction(0.2)
+
+
+def _exact_matrix(fx: float, fu: float, la: float) -> list[list[Fraction]]:
+    f = Fraction
+    return [[f(fx), f(la) * f(fx)], [f(fu), f(la) * f(fu)]]
+
+
+def _exact_limit(fx: float, fu: float, gx: float, gu: float, gamma: float,
+                 la: float) -> tuple[Fraction, Fraction] | None:
+    """(I - gamma M)^-1 L_g in exact arithmetic of the float inputs; None if not stable."""
+    f = Fraction
+    rho = f(gamma) * (f(fx) + f(la) * f(fu))
+    if rho >= 1:
+        return None
+    scale = f(gamma) * (f(gx) + f(la) * f(gu)) / (1 - rho)
+    return f(gx) + f(fx) * scale, f(gu) + f(fu) * scale
+
+
+def test_matrix_and_limit_bound_the_exact_ones_on_inexact_inputs() -> None:
+    """In exact arithmetic (fractions of the float inputs), every entry of M and of the limit
+    is >= the exact value: the LMI and the a-priori bound take them as upper bounds. Plain
+    float arithmetic falls below the exact limit on some of these inputs."""
+    m = recursion_matrix(0.1, 0.3, L_A=3.0)
+    assert m[1, 1] == 0.9 > 3 * 0.3  # 3 * 0.3 rounds down to nearest, M rounds it up
+    rng = np.random.default_rng(2024)
+    cases = [(0.1, 0.3, 0.7, 0.1, 0.9, 3.0), (0.1 * 3, 0.7, 1.1, 0.2, 0.9, 0.3)]
+    cases += [tuple(rng.uniform(0.0, 1.0, 5)) + (rng.uniform(0.0, 3.0),) for _ in range(400)]
+    below = 0
+    for fx, fu, gx, gu, gamma, la in cases:
+        m = recursion_matrix(fx, fu, L_A=la)
+        exact_m = _exact_matrix(fx, fu, la)
+        assert all(Fraction(m[i, j]) >= exact_m[i][j] for i in (0, 1) for j in (0, 1))
+        exact = _exact_limit(fx, fu, gx, gu, gamma, la)
+        lx, lu = recursion_limit(fx, fu, gx, gu, gamma, L_A=la)
+        if exact is None:
+            assert lx == lu == math.inf
+            continue
+        if lx == math.inf:  # rho rounded up to >= 1: only within rounding of 1
+            assert Fraction(gamma) * (Fraction(fx) + Fraction(la) * Fraction(fu)) > 1 - 1e-14
+            continue
+        assert Fraction(lx) >= exact[0] and Fraction(lu) >= exact[1]
+        slack = 1 + 1e-14 / (1 - gamma * (fx + la * fu))  # rho's rounding, over 1 - rho
+        assert lx <= float(exact[0]) * slack and lu <= float(exact[1]) * slack
+        plain = gamma * (gx + la * gu) / (1 - gamma * (fx + la * fu))
+        below += Fraction(gx + fx * plain) < exact[0] or Fraction(gu + fu * plain) < exact[1]
+    assert below > 0
 
 
 def test_paper_eq37_matrix_is_not_the_recursion_matrix() -> None:

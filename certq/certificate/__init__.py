@@ -6,16 +6,18 @@ Uses: every stage above. The figures (certq.certificate.plots) are imported on u
 matplotlib.
 """
 
-from certq.certificate.apriori import (Discretization, eps_apriori, eps_corrected, paper_bound,
-                                       select_discretization, successor_spread, value_lipschitz)
+from certq.certificate.apriori import (eps_apriori, eps_corrected, paper_bound, successor_spread,
+                                       value_lipschitz)
+from certq.certificate.discretization import Discretization, select_discretization
 from certq.certificate.lipschitz import lipschitz_constants
-from certq.certificate.pipeline import Certificate, certify, default_cells, default_input_values
+from certq.certificate.pipeline import DEFAULT_CELLS, certify, default_cells, default_input_values
 from certq.certificate.reach import reach_steps, region_cells, region_steps
+from certq.certificate.report import Certificate
 from certq.certificate.stability import (LmiResult, lipschitz_recursion, paper_eq37_matrix,
                                          recursion_limit, recursion_matrix, solve_lmi)
 
-__all__ = ["Certificate", "Discretization", "LmiResult", "certify", "default_cells",
-           "default_input_values", "eps_apriori", "eps_corrected", "lipschitz_constants",
-           "lipschitz_recursion", "paper_bound", "paper_eq37_matrix", "reach_steps",
-           "recursion_limit", "recursion_matrix", "region_cells", "region_steps",
+__all__ = ["DEFAULT_CELLS", "Certificate", "Discretization", "LmiResult", "certify",
+           "default_cells", "default_input_values", "eps_apriori", "eps_corrected",
+           "lipschitz_constants", "lipschitz_recursion", "paper_bound", "paper_eq37_matrix",
+           "reach_steps", "recursion_limit", "recursion_matrix", "region_cells", "region_steps",
            "select_discretization", "solve_lmi", "successor_spread", "value_lipschitz"]

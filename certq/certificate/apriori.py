@@ -6,66 +6,40 @@
 * :func:`eps_corrected` is the corrected bound of docs/theory.md, computed from an actual
   abstraction (per pair: the reward gap and the spread of its successor cells).
 * :func:`eps_apriori` is the same recursion from the model's constants alone, and
-  :func:`select_discretization` inverts it: the coarsest uniform grid meeting a target epsilon.
+  :func:`certq.certificate.discretization.select_discretization` inverts it: the coarsest
+  uniform grid meeting a target epsilon.
 
 Both corrected bounds need a Lipschitz value function: a Lipschitz reward in the state, no
 terminal cells and no pseudo-successors (no goal, no avoid box, no successor box leaving the
-state box). Otherwise they are ``math.inf`` and the reason says why. Every step rounds up, and a
-margin of a few ulps per sweep covers the outward rounding of the computed tables.
+state box). Otherwise they are ``math.inf`` and the reason says why. Every step rounds up
+(certq.certificate.rounding), and a margin of a few ulps per sweep covers the outward rounding
+of the computed tables.
 """
 
 from __future__ import annotations
 
 import math
-import numbers
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from certq.abstraction import Abstraction, Grid, abstract
+from certq._checks import check_gamma, check_horizon, check_instance, check_lipschitz
+from certq.abstraction import Abstraction
 from certq.certificate.lipschitz import lipschitz_constants
+from certq.certificate.rounding import add_up, mul_up
 from certq.certificate.stability import lipschitz_recursion, recursion_limit
-from certq.inclusion import bound_on_grid, down, up
-from certq.model import Model
-from certq.solution.bellman import check_gamma
-
-MAX_PAIRS = 10**9
-"""select_discretization refuses grids of more (cell, input) pairs than this."""
+from certq.inclusion import down, up
 
 _WIDEN = 1.0 + 1e-9
 """Slack on a successor box's width for the rounding of its centre enclosure (a-priori only)."""
 
 
-# ----------------------------------------------------------------------------- rounding
-def _mul(a: float, b: float) -> float:
-    """a * b rounded up, for nonnegative a, b, with 0 * inf = 0."""
-    return 0.0 if a == 0.0 or b == 0.0 else float(up(np.float64(a) * np.float64(b)))
-
-
-def _add(*terms: float) -> float:
-    """The sum rounded up at every addition."""
-    total = 0.0
-    for t in terms:
-        total = t if total == 0.0 else (total if t == 0.0 else float(up(np.float64(total) + t)))
-    return total
-
-
-def _check_horizon(horizon: object) -> int | None:
-    if horizon is None:
-        return None
-    if isinstance(horizon, bool) or not isinstance(horizon, numbers.Integral) or horizon < 0:
-        raise ValueError(f"horizon must be a nonnegative integer or None, got {horizon!r}")
-    return int(horizon)
-
-
-def _check_lipschitz(lipschitz: object) -> dict:
+def _check_constants(lipschitz: object) -> dict:
+    """The dict of certq.lipschitz_constants: its four constants each >= 0 or inf."""
     if not isinstance(lipschitz, dict) or not {"L_fx", "L_fu", "L_gx", "L_gu"} <= set(lipschitz):
         raise ValueError("lipschitz must be a dict with L_fx, L_fu, L_gx, L_gu "
                          "(certq.lipschitz_constants)")
-    for k in ("L_fx", "L_fu", "L_gx", "L_gu"):
-        v = lipschitz[k]
-        if isinstance(v, bool) or not isinstance(v, numbers.Real) or math.isnan(v) or v < 0:
-            raise ValueError(f"{k} must be a nonnegative number or inf, got {v!r}")
+    check_lipschitz(**{k: lipschitz[k] for k in ("L_fx", "L_fu", "L_gx", "L_gu")})
     return lipschitz
 
 
@@ -77,17 +51,16 @@ def value_lipschitz(lipschitz: dict, gamma: float, horizon: int | None,
     Returns k = 0..horizon, or for ``horizon=None`` one entry: the limit, an upper bound of
     every L_V^(k) (the iterates increase to it); inf where the recursion diverges.
     """
-    L = _check_lipschitz(lipschitz)
+    L = _check_constants(lipschitz)
     fx, fu, gx, gu = L["L_fx"], L["L_fu"], L["L_gx"], L["L_gu"]
     if horizon is None:
-        lx, _ = recursion_limit(fx, fu, gx, gu, gamma, L_A=L_A)
-        # Sherman-Morrison in floats: a relative 1e-12 covers its few roundings.
-        return np.array([lx * (1.0 + 1e-12) if math.isfinite(lx) else math.inf])
+        return np.array([recursion_limit(fx, fu, gx, gu, gamma, L_A=L_A)[0]])  # rounded up
     out = np.zeros(horizon + 1)
     lx = lu = 0.0
     for k in range(1, horizon + 1):
-        inner = _add(lx, _mul(L_A, lu))
-        lx, lu = _add(_mul(gamma, _mul(fx, inner)), gx), _add(_mul(gamma, _mul(fu, inner)), gu)
+        inner = add_up(lx, mul_up(L_A, lu))
+        lx, lu = (add_up(mul_up(gamma, mul_up(fx, inner)), gx),
+                  add_up(mul_up(gamma, mul_up(fu, inner)), gu))
         out[k] = lx
     return out
 
@@ -101,9 +74,9 @@ def paper_bound(lipschitz: dict, gamma: float, horizon: int | None, eta: float, 
     reading (the proof of Theorem 5), which doubles the number. Not a guarantee. inf when
     Assumption 1 or 2 fails (some constant is inf), or for None when the recursion diverges.
     """
-    L = _check_lipschitz(lipschitz)
+    L = _check_constants(lipschitz)
     gamma = check_gamma(gamma)
-    horizon = _check_horizon(horizon)
+    horizon = check_horizon(horizon)
     if any(math.isinf(L[k]) for k in ("L_fx", "L_fu", "L_gx", "L_gu")):
         return math.inf
     args = (L["L_fx"], L["L_fu"], L["L_gx"], L["L_gu"], gamma)
@@ -111,7 +84,7 @@ def paper_bound(lipschitz: dict, gamma: float, horizon: int | None, eta: float, 
         lx, lu = recursion_limit(*args, L_A=L_A)
     else:
         lx, lu = lipschitz_recursion(*args, horizon, L_A=L_A)[-1]
-    return _add(_mul(float(lx), eta), _mul(float(lu), mu))
+    return add_up(mul_up(float(lx), eta), mul_up(float(lu), mu))
 
 
 # ------------------------------------------------------------------ per-pair quantities
@@ -196,7 +169,7 @@ class CorrectedBound:
 
 def _rounding_margin(g_abs: float, init: float, gamma: float) -> float:
     """Per sweep, what outward rounding may add to a table entry: 4 ulps of max |q|."""
-    q_max = _add(abs(init), float(up(np.float64(g_abs) / down(np.float64(1.0 - gamma)))))
+    q_max = add_up(abs(init), float(up(np.float64(g_abs) / down(np.float64(1.0 - gamma)))))
     return 4.0 * float(np.spacing(np.float64(q_max)))
 
 
@@ -212,18 +185,19 @@ def _recursion(gamma: float, L_V: np.ndarray, horizon: int | None, rho: float,
         L = float(L_V[0])
         if not math.isfinite(L):
             return np.array([math.inf])
-        a = _add(coeffs.best_any(_mul(gamma, L)), rho)
+        a = add_up(coeffs.best_any(mul_up(gamma, L)), rho)
         e = float(up(np.float64(a) / down(np.float64(1.0 - gamma))))
-        single = float(up(np.float64(_add(coeffs.single, 2 * rho)) / down(np.float64(1 - gamma))))
-        multi = _add(coeffs.best_between(_mul(gamma, L)), _mul(2 * gamma, e), 2 * rho)
+        single = float(up(np.float64(add_up(coeffs.single, 2 * rho))
+                          / down(np.float64(1 - gamma))))
+        multi = add_up(coeffs.best_between(mul_up(gamma, L)), mul_up(2 * gamma, e), 2 * rho)
         return np.array([max(single, multi)])
     eps = np.zeros(horizon + 1)
     e = G = 0.0
     for k in range(1, horizon + 1):
-        c = _mul(gamma, float(L_V[k - 1]))
-        e_next = _add(coeffs.best_any(c), _mul(gamma, e), rho)
-        single = _add(coeffs.single, _mul(gamma, G), 2 * rho) if coeffs.has_single else 0.0
-        multi = _add(coeffs.best_between(c), _mul(2 * gamma, e), 2 * rho) \
+        c = mul_up(gamma, float(L_V[k - 1]))
+        e_next = add_up(coeffs.best_any(c), mul_up(gamma, e), rho)
+        single = add_up(coeffs.single, mul_up(gamma, G), 2 * rho) if coeffs.has_single else 0.0
+        multi = add_up(coeffs.best_between(c), mul_up(2 * gamma, e), 2 * rho) \
             if coeffs.has_multi else 0.0
         G = max(single, multi)
         e = e_next
@@ -278,13 +252,13 @@ def eps_corrected(abst: Abstraction, gamma: float, horizon: int | None, *,
     Sound for every iterate computed by :func:`certq.solve` (``iterations=N`` from ``init``)
     and, for ``horizon=None``, for the fixed points, when the conditions of docs/theory.md hold;
     otherwise ``epsilon`` is inf with the reason. ``lipschitz`` defaults to
-    :func:`certq.certificate.lipschitz.lipschitz_constants` of the model (with the abstraction's input
-    values); only L_fx and L_gx enter (and L_fu, L_gu through ``L_A > 0``).
+    :func:`certq.certificate.lipschitz.lipschitz_constants` of the model (with the
+    abstraction's input values); only L_fx and L_gx enter (and L_fu, L_gu through
+    ``L_A > 0``).
     """
-    if not isinstance(abst, Abstraction):
-        raise TypeError(f"abst must be a certq.Abstraction, got {type(abst).__name__}")
+    check_instance(abst, Abstraction, "abst")
     gamma = check_gamma(gamma)
-    horizon = _check_horizon(horizon)
+    horizon = check_horizon(horizon)
     size = 1 if horizon is None else horizon + 1
     why = _not_applicable(abst)
     if why:
@@ -322,159 +296,15 @@ def eps_apriori(lipschitz: dict, gamma: float, horizon: int | None, eta: float, 
     the conditions of the corrected bound (Lipschitz value function, an invariant box).
     Then w1 <= 2 r + 2 eta and w2 <= 2 r. ``reward_magnitude`` bounds |g| (rounding margin).
     """
-    L = _check_lipschitz(lipschitz)
+    L = _check_constants(lipschitz)
     gamma = check_gamma(gamma)
-    horizon = _check_horizon(horizon)
+    horizon = check_horizon(horizon)
     L_V = value_lipschitz(L, gamma, horizon, L_A)
     if not np.all(np.isfinite(L_V)):
         return math.inf
-    dg = _mul(2.0, _add(_mul(L["L_gx"], eta), _mul(L["L_gu"], mu)))
-    r = _mul(_WIDEN, _add(_mul(L["L_fx"], eta), _mul(L["L_fu"], mu)))
-    coeffs = _Coefficients(np.array([dg]), np.array([_add(_mul(2.0, r), _mul(2.0, eta))]),
-                           np.array([_mul(2.0, r)]), np.array([False]))
+    dg = mul_up(2.0, add_up(mul_up(L["L_gx"], eta), mul_up(L["L_gu"], mu)))
+    r = mul_up(_WIDEN, add_up(mul_up(L["L_fx"], eta), mul_up(L["L_fu"], mu)))
+    coeffs = _Coefficients(np.array([dg]), np.array([add_up(mul_up(2.0, r), mul_up(2.0, eta))]),
+                           np.array([mul_up(2.0, r)]), np.array([False]))
     rho = _rounding_margin(reward_magnitude, init, gamma)
     return float(_recursion(gamma, L_V, horizon, rho, coeffs)[-1])
-
-
-# ------------------------------------------------------------------------- selection
-@dataclass(frozen=True)
-class Discretization:
-    """A uniform grid that meets a target epsilon by the corrected a-priori bound."""
-
-    cells: tuple[int, ...]
-    inputs: tuple[int, ...] | None  # input cells per dimension; None with input_values
-    input_values: np.ndarray | None
-    eta: float  # largest cell half-width
-    mu: float  # largest input cell half-width (0 for input values)
-    epsilon: float  # eps_apriori of this grid (<= the target)
-    target: float
-    gamma: float
-    horizon: int | None
-    lipschitz: dict
-    verified: float | None = None  # eps_corrected of the built abstraction, when verified
-
-    @property
-    def n_pairs(self) -> int:
-        n_in = len(self.input_values) if self.input_values is not None else \
-            int(np.prod(self.inputs))
-        return int(np.prod(self.cells)) * n_in
-
-    def abstract_kwargs(self) -> dict:
-        """Keyword arguments for certq.abstract / certq.certify that build this grid."""
-        out: dict = {"cells": self.cells}
-        if self.input_values is not None:
-            out["input_values"] = self.input_values
-        else:
-            out["inputs"] = self.inputs
-        return out
-
-
-def _half_width(lo: np.ndarray, hi: np.ndarray, counts: np.ndarray) -> float:
-    return float(max(np.max(h) for h in Grid(lo, hi, counts).half_widths))
-
-
-def _model_not_applicable(model: Model) -> list[str]:
-    why = []
-    if model.goal is not None or model.avoid:
-        why.append("the model has a goal or avoid set: the value function jumps at a terminal "
-                   "set, so no a-priori bound applies (the a-posteriori epsilon and reach "
-                   "certificates still do)")
-    return why
-
-
-def select_discretization(model: Model, epsilon: float, gamma: float, horizon: int | None,
-                          L_A: float = 0.0, *, input_values: object = None,
-                          method: str = "hybrid", verify: bool = False) -> Discretization:
-    """The coarsest uniform grid whose corrected a-priori bound is at most ``epsilon``.
-
-    The bound eps(eta, mu) is linear in the two half-widths, eps = A eta + B mu (plus a
-    rounding margin); the number of pairs ~ eta^-n mu^-m is least for A eta = epsilon n / (n+m)
-    and B mu = epsilon m / (n+m) (all of epsilon to eta with ``input_values``). Cell counts are
-    rounded up, which only shrinks the cells.
-
-    ``verify=True`` builds the abstraction (``method``) and checks :func:`eps_corrected`, which
-    needs none of eps_apriori's assumptions; while it exceeds ``epsilon``, every count grows by
-    a quarter. Raises ValueError when no grid can meet epsilon: the model has terminal sets, the
-    reward or dynamics is not Lipschitz, the horizon is unbounded with gamma L_fx >= 1, or the
-    grid would exceed MAX_PAIRS pairs.
-    """
-    if not isinstance(model, Model):
-        raise TypeError(f"model must be a certq.Model, got {type(model).__name__}")
-    if isinstance(epsilon, bool) or not isinstance(epsilon, numbers.Real) \
-            or not 0 < epsilon < math.inf:
-        raise ValueError(f"epsilon must be a positive finite number, got {epsilon!r}")
-    gamma = check_gamma(gamma)
-    horizon = _check_horizon(horizon)
-    why = _model_not_applicable(model)
-    if why:
-        raise ValueError("; ".join(why))
-    L = lipschitz_constants(model, input_values=input_values)
-    needed = ["L_fx", "L_gx"] + (["L_fu", "L_gu"] if input_values is None else [])
-    bad = [k for k in needed if math.isinf(L[k])]
-    if bad:
-        raise ValueError("no grid meets epsilon: " + "; ".join(
-            f"{k} = inf ({L['reasons'].get(k, 'unbounded')})" for k in bad))
-    if horizon is None and not math.isfinite(value_lipschitz(L, gamma, None, L_A)[0]):
-        raise ValueError(f"no grid meets epsilon at an unbounded horizon: the Lipschitz "
-                         f"recursion diverges (gamma (L_fx + L_A L_fu) = "
-                         f"{gamma * (L['L_fx'] + L_A * L['L_fu']):.4g} >= 1), so the bound "
-                         f"grows without limit; give a finite horizon")
-    s_lo, s_hi = model.state_bounds
-    u_lo, u_hi = model.input_bounds
-    g = bound_on_grid(model.reward, [model.x[k] for k in range(model.n)] + [model.u],
-                      [(np.array([[l]]), np.array([[h]])) for l, h in zip(s_lo, s_hi)]
-                      + [(u_lo[None, :], u_hi[None, :])], "reward").entry(0)
-    g_abs = float(max(np.max(np.abs(g[0])), np.max(np.abs(g[1]))))
-
-    def bound(eta: float, mu: float) -> float:
-        return eps_apriori(L, gamma, horizon, eta, mu, L_A=L_A, reward_magnitude=g_abs)
-
-    base = bound(0.0, 0.0)
-    a = bound(1.0, 0.0) - base
-    b = 0.0 if input_values is not None else bound(0.0, 1.0) - base
-    budget = epsilon - base
-    if budget <= 0:
-        raise ValueError(f"epsilon = {epsilon!r} is below the rounding margin {base!r}")
-    n, m = model.n, (0 if input_values is not None else model.m)
-    share_u = m / (n + m) if b > 0 else 0.0
-    eta = math.inf if a == 0 else budget * (1 - share_u) / a
-    mu = math.inf if b == 0 else budget * share_u / b
-    plan_values = None if input_values is None else \
-        np.asarray(input_values, float).reshape(-1, model.m)
-    cells = _counts(s_lo, s_hi, eta)
-    inputs = None if input_values is not None else _counts(u_lo, u_hi, mu)
-    while True:
-        n_in = len(plan_values) if input_values is not None else int(np.prod(inputs))
-        pairs = math.prod(int(c) for c in cells) * n_in
-        if pairs > MAX_PAIRS:
-            raise ValueError(f"meeting epsilon = {epsilon!r} needs {pairs:.3g} pairs (cells "
-                             f"{tuple(int(c) for c in cells)}), over MAX_PAIRS = {MAX_PAIRS:.0e}")
-        eta_g = _half_width(s_lo, s_hi, cells)
-        mu_g = 0.0 if inputs is None else _half_width(u_lo, u_hi, inputs)
-        plan = Discretization(tuple(int(c) for c in cells),
-                              None if inputs is None else tuple(int(c) for c in inputs),
-                              plan_values, eta_g, mu_g, bound(eta_g, mu_g), float(epsilon),
-                              gamma, horizon, L)
-        if plan.epsilon > epsilon:  # rounding of the grid's edges: refine once more
-            cells = cells + 1
-            continue
-        if not verify:
-            return plan
-        abst = abstract(model, method=method, **plan.abstract_kwargs())
-        got = eps_corrected(abst, gamma, horizon, lipschitz=L, L_A=L_A)
-        if got.epsilon <= epsilon:
-            return replace(plan, verified=got.epsilon)
-        if math.isinf(got.epsilon):
-            raise ValueError(f"the built abstraction does not meet the bound's conditions: "
-                             f"{got.reason}")
-        cells = np.ceil(cells * 1.25).astype(np.int64)
-        if inputs is not None:
-            inputs = np.ceil(inputs * 1.25).astype(np.int64)
-
-
-def _counts(lo: np.ndarray, hi: np.ndarray, half_width: float) -> np.ndarray:
-    """Cells per dimension so that every half-width is at most ``half_width``."""
-    if math.isinf(half_width):
-        return np.ones(lo.size, np.int64)
-    counts = np.ceil((hi - lo) / (2.0 * half_width) * (1 + 1e-12))
-    return np.clip(counts, 1, MAX_PAIRS + 1).astype(np.int64)  # beyond MAX_PAIRS: refused

@@ -6,7 +6,7 @@ In the infinity norm of the paper (Assumptions 1 and 2):
 * ``L_gx = sup sum_j |dg/dx_j|`` and ``L_gu = sup sum_k |dg/du_k|``;
 
 the sup over the state box times the input box. Each sup is bounded by evaluating the interval
-Jacobian (of :func:`certq.inclusion.evaluate.differentiable_form`, so clipping by fmin/fmax costs the
+Jacobian (of :func:`certq.inclusion.differentiable_form`, so clipping by fmin/fmax costs the
 hull of its branches) over every box of a moderate grid and taking the largest row sum: the
 grid's boxes cover the domain, so the maximum over them is a sound bound of the sup, and the
 mean-value inequality on the convex box turns it into a Lipschitz constant.
@@ -23,6 +23,7 @@ import math
 import casadi as ca
 import numpy as np
 
+from certq._checks import check_count, check_instance
 from certq.inclusion import GridBounds, bound_on_grid, differentiable_form, up
 from certq.model import Model
 
@@ -89,10 +90,8 @@ def lipschitz_constants(model: Model, *, input_values: object = None,
     Returns ``{"L_fx", "L_fu", "L_gx", "L_gu": float, "reasons": {name: why it is inf},
     "boxes_per_axis": int}``.
     """
-    if not isinstance(model, Model):
-        raise TypeError(f"model must be a certq.Model, got {type(model).__name__}")
-    if isinstance(boxes, bool) or not isinstance(boxes, (int, np.integer)) or boxes < 2:
-        raise ValueError(f"boxes must be an integer >= 2, got {boxes!r}")
+    check_instance(model, Model, "model")
+    boxes = check_count(boxes, "boxes", least=2)
     per_axis = max(2, int(math.floor(boxes ** (1.0 / (model.n + model.m)) + 1e-9)))
     states = [tuple(b[:, None] for b in _axis_edges(float(l), float(h), per_axis))
               for l, h in zip(*model.state_bounds)]

@@ -18,24 +18,24 @@ Cells partly in the goal get the T of their other points (the goal points need 0
 is a property of the graph and the policy only: it holds whatever the reward, the solver or the
 tables were; the reward decides only whether the policy tries to reach the goal.
 
-T is the worst-case game of :mod:`certq.solvers.value_iteration` (``worst_case``) on this graph, one input per
-cell, by its backward layering: a cell is resolved at layer t when the last successor of its
-chosen pair was resolved at layer t - 1; cells never resolved keep inf. The layers are the
-longest paths, so no cell is visited more than once.
+T is the worst-case game of certq.solvers (``worst_case``) on this graph, one input per cell,
+by its backward layering: a cell is resolved at layer t when the last successor of its chosen
+pair was resolved at layer t - 1; cells never resolved keep inf. The layers are the longest
+paths, so no cell is visited more than once.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from certq._checks import check_instance
 from certq.abstraction import Abstraction, concat_ranges
 from certq.solvers import Reverse, worst_case
 
 
 def reach_steps(abst: Abstraction, policy: np.ndarray) -> np.ndarray:
     """T(s) for every cell, (n_cells,) float, inf where the goal is not certified."""
-    if not isinstance(abst, Abstraction):
-        raise TypeError(f"abst must be a certq.Abstraction, got {type(abst).__name__}")
+    check_instance(abst, Abstraction, "abst")
     policy = np.asarray(policy)
     if policy.shape != (abst.n_cells,) or policy.dtype.kind not in "iu" \
             or np.any((policy < 0) | (policy >= abst.n_inputs)):

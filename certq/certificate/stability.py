@@ -12,16 +12,21 @@ a Lyapunov LMI, solved here by :func:`solve_lmi`. The matrix printed in Eq. 37 i
 
 All Lipschitz constants are nonnegative and may be ``math.inf``. Products follow the
 convention ``0 * inf = 0``: a coefficient that is exactly zero removes its term, so an
-infinite constant never turns into nan.
+infinite constant never turns into nan. The matrix M and the limit are upper bounds of the
+exact ones (every product and sum rounds up, certq.certificate.rounding): the a-priori bound
+takes its Lipschitz constant of the value function from the limit.
 """
 
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
+
+from certq._checks import check_count, check_gamma, check_lipschitz
+from certq.certificate.rounding import add_up, div_up, mul_up
+from certq.inclusion import down
 
 LMI_MARGIN = 0.5
 """Decision margin of :func:`solve_lmi`, relative to the normalisation P >= I.
@@ -37,30 +42,12 @@ _TRIANGULAR_OFFDIAG = 2.0**-20
 """Size, relative to the diagonal, given to the only nonzero off-diagonal by balancing."""
 
 
-def _check_lipschitz(**constants: float) -> None:
-    """Reject Lipschitz constants that are nan or negative (inf is allowed)."""
-    for name, value in constants.items():
-        if not isinstance(value, numbers.Real) or math.isnan(value) or value < 0:
-            raise ValueError(f"{name} must be a nonnegative number or inf, got {value!r}")
-
-
-def _check_gamma(gamma: float) -> None:
-    """Reject a discount factor outside (0, 1]."""
-    if not isinstance(gamma, numbers.Real) or not 0.0 < gamma <= 1.0:
-        raise ValueError(f"gamma must lie in (0, 1], got {gamma!r}")
-
-
-def _mul(a: float, b: float) -> float:
-    """Product of nonnegative numbers with 0 * inf = 0 (a zero coefficient drops the term)."""
-    return 0.0 if a == 0.0 or b == 0.0 else a * b
-
-
 def recursion_matrix(L_fx: float, L_fu: float, L_A: float = 0.0) -> np.ndarray:
-    """The 2x2 matrix M of the recursion (Eq. 20): [[L_fx, L_A*L_fx], [L_fu, L_A*L_fu]]."""
-    _check_lipschitz(L_fx=L_fx, L_fu=L_fu, L_A=L_A)
-    return np.array(
-        [[float(L_fx), _mul(L_A, L_fx)], [float(L_fu), _mul(L_A, L_fu)]], dtype=float
-    )
+    """The 2x2 matrix M of the recursion (Eq. 20): [[L_fx, L_A*L_fx], [L_fu, L_A*L_fu]], its
+    products rounded up."""
+    L = check_lipschitz(L_fx=L_fx, L_fu=L_fu, L_A=L_A)
+    fx, fu, la = L["L_fx"], L["L_fu"], L["L_A"]
+    return np.array([[fx, mul_up(la, fx)], [fu, mul_up(la, fu)]], dtype=float)
 
 
 def paper_eq37_matrix(L_fx: float, L_A: float) -> np.ndarray:
@@ -69,7 +56,7 @@ def paper_eq37_matrix(L_fx: float, L_A: float) -> np.ndarray:
     It is NOT the matrix of the recursion (see :func:`recursion_matrix`): it lacks L_fu and
     the products with L_A. It is kept only so docs and tests can show the erratum.
     """
-    _check_lipschitz(L_fx=L_fx, L_A=L_A)
+    check_lipschitz(L_fx=L_fx, L_A=L_A)
     return np.array([[L_fx, L_A], [L_fx, L_A]], dtype=float)
 
 
@@ -87,18 +74,19 @@ def lipschitz_recursion(
 
     Row 0 is ``init``; the paper's Assumption 4 (constant initial table) gives (0, 0), so
     row k is the paper's (L_xi^(k), L_v^(k)) and row 1 equals (L_gx, L_gu). Infinite
-    constants propagate as inf, never nan (0 * inf = 0).
+    constants propagate as inf, never nan (0 * inf = 0). The products with M round up, the
+    rest to nearest: these iterates feed the paper's bound, which is reported, not relied on
+    (the a-priori bound rounds every step up, certq.certificate.apriori.value_lipschitz).
     """
-    _check_lipschitz(L_gx=L_gx, L_gu=L_gu, init_x=init[0], init_u=init[1])
-    _check_gamma(gamma)
-    if isinstance(steps, bool) or not isinstance(steps, numbers.Integral) or steps < 0:
-        raise ValueError(f"steps must be a nonnegative int, got {steps!r}")
+    check_lipschitz(L_gx=L_gx, L_gu=L_gu, init_x=init[0], init_u=init[1])
+    gamma = check_gamma(gamma, allow_one=True)
+    steps = check_count(steps, "steps")
     (a, b), (c, d) = recursion_matrix(L_fx, L_fu, L_A).tolist()  # floats: overflow -> inf
     rows = [(float(init[0]), float(init[1]))]
     for _ in range(steps):
         lx, lu = rows[-1]
-        rows.append((gamma * (_mul(a, lx) + _mul(b, lu)) + L_gx,
-                     gamma * (_mul(c, lx) + _mul(d, lu)) + L_gu))
+        rows.append((gamma * (mul_up(a, lx) + mul_up(b, lu)) + L_gx,
+                     gamma * (mul_up(c, lx) + mul_up(d, lu)) + L_gu))
     return np.array(rows, dtype=float)
 
 
@@ -109,18 +97,21 @@ def recursion_limit(
 
     Stability means rho(gamma*M) = gamma*(L_fx + L_A*L_fu) < 1 (M has rank one). With
     M = b c^T, b = [L_fx; L_fu], c = [1; L_A], Sherman-Morrison gives the closed form
-    L_g + b * gamma*(c^T L_g) / (1 - rho), which stays exact with infinite L_g entries.
+    L_g + b * gamma*(c^T L_g) / (1 - rho), which stays exact with infinite L_g entries. It
+    increases with every constant, so rounding each step up gives an upper bound of the exact
+    limit (rho included: a stable M may be reported unstable at rho ~ 1, never the reverse).
     (inf, inf) means this recursion certifies no finite bound. Theorem 6 names [L_gx; L_gu]
     as the limit; that ignores the affine term and holds only if gamma*M*L_g = 0.
     """
-    _check_lipschitz(L_gx=L_gx, L_gu=L_gu)
-    _check_gamma(gamma)
+    L = check_lipschitz(L_gx=L_gx, L_gu=L_gu, L_A=L_A)
+    gamma = check_gamma(gamma, allow_one=True)
+    gx, gu = L["L_gx"], L["L_gu"]
     m = recursion_matrix(L_fx, L_fu, L_A)
-    rho = gamma * (m[0, 0] + m[1, 1])
+    rho = mul_up(gamma, add_up(m[0, 0], m[1, 1]))
     if not rho < 1.0:
         return (math.inf, math.inf)
-    scale = gamma * (L_gx + _mul(L_A, L_gu)) / (1.0 - rho)
-    return (float(L_gx + _mul(m[0, 0], scale)), float(L_gu + _mul(m[1, 0], scale)))
+    scale = div_up(mul_up(gamma, add_up(gx, mul_up(L["L_A"], gu))), float(down(1.0 - rho)))
+    return (add_up(gx, mul_up(m[0, 0], scale)), add_up(gu, mul_up(m[1, 0], scale)))
 
 
 @dataclass(frozen=True)
@@ -191,7 +182,7 @@ def solve_lmi(M: np.ndarray, gamma: float) -> LmiResult:
         raise ValueError(f"M must have shape (2, 2), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"M must have finite entries, got {arr.tolist()}")
-    _check_gamma(gamma)
+    gamma = check_gamma(gamma, allow_one=True)
     a = gamma * arr
     rho = float(np.max(np.abs(np.linalg.eigvals(a))))
     d = _balancing_scale(a)
