@@ -9,6 +9,8 @@ fusion, grid evaluation and the differentiable form (with mpmath derivatives) fo
 
 from __future__ import annotations
 
+import dataclasses
+import re
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Callable
@@ -20,10 +22,12 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from certq.inclusion import codegen as compiled
-from certq.inclusion.evaluate import (SUPPORTED_OPS, Bound, IntervalFunction, UnsupportedOperation,
+from certq import native
+from certq.inclusion import (SUPPORTED_OPS, Bound, IntervalFunction, UnsupportedOperation,
                              bound_on_grid, check_supported, differentiable_form,
                              may_be_undefined, may_jump, op_name, tape_ops)
+from certq.inclusion import codegen as compiled
+from certq.inclusion.ops import OPERATIONS, STRUCTURAL_OPS, code
 
 mp.mp.dps = 60
 MAX = float(np.finfo(float).max)
@@ -31,7 +35,6 @@ INF = float("inf")
 Box = tuple[float, float]
 Exact = Callable[..., "mp.mpf | None"]
 Pred = Callable[..., bool]
-_STRUCTURAL = {ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_ASSIGN}
 
 
 def sweep(n: int):
@@ -149,13 +152,14 @@ class Op:
     ``exact`` returns None outside the domain; ``escapes(*boxes)`` tells exactly whether a box
     leaves the domain and ``jumps(*boxes)`` whether it holds a discontinuity. ``tight_flags``
     says that ``undefined`` is raised on exactly the escaping boxes (not only on a superset).
+    ``operation`` is the registered operation that ``build`` puts on the tape.
     """
 
     name: str
     arity: int
     build: Callable[..., ca.SX]
     exact: Exact
-    opcode: int
+    operation: str
     centres: tuple[st.SearchStrategy, ...]
     scale: tuple[float, ...]
     escapes: Pred | None = None
@@ -163,6 +167,10 @@ class Op:
     tight_flags: bool = True
     unbounded: bool = False
     related: bool = False
+
+    @property
+    def opcode(self) -> int:
+        return code(self.operation)
 
 
 def special(*values: float) -> st.SearchStrategy:
@@ -180,103 +188,103 @@ _INTS = st.one_of(st.integers(-10, 10).map(float), st.integers(-10**6, 10**6).ma
                   special(0.5, -0.5, 2.0**52))
 
 
-def _op(name, arity, build, exact, opcode, centres, scale, **kw) -> Op:
+def _op(name, arity, build, exact, centres, scale, operation=None, **kw) -> Op:
     if not isinstance(centres, tuple):
         centres = (centres,) * arity
     if not isinstance(scale, tuple):
         scale = (scale,) * arity
-    return Op(name, arity, build, exact, opcode, centres, scale, **kw)
+    return Op(name, arity, build, exact, operation or name, centres, scale, **kw)
 
 
 def _constpow(c: float) -> Op:
-    return _op(f"constpow_{c}", 1, lambda x: x**c, lambda x: _pow(x, mp.mpf(c)), ca.OP_CONSTPOW,
-               special(0.0, 1.0, 1e-300), 1e3,
+    return _op(f"constpow_{c}", 1, lambda x: x**c, lambda x: _pow(x, mp.mpf(c)),
+               special(0.0, 1.0, 1e-300), 1e3, operation="constpow",
                escapes=(lambda a: a[0] < 0) if c > 0 else (lambda a: a[0] <= 0))
 
 
 OPS: dict[str, Op] = {o.name: o for o in [
-    _op("add", 2, lambda x, y: x + y, lambda x, y: x + y, ca.OP_ADD,
+    _op("add", 2, lambda x, y: x + y, lambda x, y: x + y,
         special(0.0, MAX, -MAX, 1.0), MAX, unbounded=True, related=True),
-    _op("sub", 2, lambda x, y: x - y, lambda x, y: x - y, ca.OP_SUB,
+    _op("sub", 2, lambda x, y: x - y, lambda x, y: x - y,
         special(0.0, MAX, -MAX, 1.0), MAX, unbounded=True, related=True),
-    _op("mul", 2, lambda x, y: x * y, lambda x, y: x * y, ca.OP_MUL,
+    _op("mul", 2, lambda x, y: x * y, lambda x, y: x * y,
         special(0.0, -0.0, 1e154, -1e154, 1e-160, MAX), 1e200, unbounded=True),
-    _op("div", 2, lambda x, y: x / y, lambda x, y: _where(y != 0, lambda: x / y), ca.OP_DIV,
+    _op("div", 2, lambda x, y: x / y, lambda x, y: _where(y != 0, lambda: x / y),
         (special(0.0, 1.0, 1e300), special(0.0, -0.0, 1e-300, 1e300)), (1e300, 10.0),
         escapes=lambda x, y: _has_zero(y), unbounded=True, related=True),
-    _op("neg", 1, lambda x: -x, lambda x: -x, ca.OP_NEG, _ZERO, MAX, unbounded=True),
-    _op("sq", 1, lambda x: x**2, lambda x: x * x, ca.OP_SQ,
+    _op("neg", 1, lambda x: -x, lambda x: -x, _ZERO, MAX, unbounded=True),
+    _op("sq", 1, lambda x: x**2, lambda x: x * x,
         special(0.0, 1e154, -1e154, 1e-162, -1e-162), 1e200, unbounded=True),
-    _op("twice", 1, lambda x: 2 * x, lambda x: 2 * x, ca.OP_TWICE,
+    _op("twice", 1, lambda x: 2 * x, lambda x: 2 * x,
         special(0.0, MAX, -MAX, 1e308), MAX, unbounded=True),
-    _op("sqrt", 1, ca.sqrt, lambda x: _where(x >= 0, lambda: mp.sqrt(x)), ca.OP_SQRT,
+    _op("sqrt", 1, ca.sqrt, lambda x: _where(x >= 0, lambda: mp.sqrt(x)),
         special(0.0, -0.0, 5e-324, 1e-310, 1.0), 1e300, escapes=lambda a: a[0] < 0),
-    _op("inv", 1, lambda x: 1 / x, lambda x: _where(x != 0, lambda: 1 / x), ca.OP_INV,
+    _op("inv", 1, lambda x: 1 / x, lambda x: _where(x != 0, lambda: 1 / x),
         special(0.0, -0.0, 1e-308, -1e-308, 1e308, 1.0), 1e300, escapes=_has_zero),
-    _op("pow", 2, lambda x, y: x**y, _pow, ca.OP_POW,
+    _op("pow", 2, lambda x, y: x**y, _pow,
         (special(0.0, 1.0, -1.0, -2.0, 0.5, -0.5),
          st.one_of(st.integers(-6, 6).map(float), special(0.5, 2.5, -1.5, 64.0, -64.0))),
         (10.0, 8.0), escapes=_pow_escapes, tight_flags=False),
     _constpow(2.5), _constpow(-1.5), _constpow(0.3),
-    _op("exp", 1, ca.exp, mp.exp, ca.OP_EXP,
+    _op("exp", 1, ca.exp, mp.exp,
         special(0.0, 709.78, 709.79, -745.0, -708.4, 1e-300), 800.0, unbounded=True),
-    _op("expm1", 1, ca.expm1, mp.expm1, ca.OP_EXPM1,
+    _op("expm1", 1, ca.expm1, mp.expm1,
         special(0.0, 709.78, -40.0, 1e-300), 800.0),
-    _op("log", 1, ca.log, lambda x: _where(x > 0, lambda: mp.log(x)), ca.OP_LOG,
+    _op("log", 1, ca.log, lambda x: _where(x > 0, lambda: mp.log(x)),
         special(0.0, 1.0, 5e-324, 2.2e-308, MAX), MAX, escapes=lambda a: a[0] <= 0),
-    _op("log1p", 1, ca.log1p, lambda x: _where(x > -1, lambda: mp.log1p(x)), ca.OP_LOG1P,
+    _op("log1p", 1, ca.log1p, lambda x: _where(x > -1, lambda: mp.log1p(x)),
         special(-1.0, 0.0, 1e-300, -0.5), 1e300, escapes=lambda a: a[0] <= -1),
-    _op("sin", 1, ca.sin, mp.sin, ca.OP_SIN, _TRIG, 1e6),
-    _op("cos", 1, ca.cos, mp.cos, ca.OP_COS, _TRIG, 1e6),
-    _op("tan", 1, ca.tan, _tan, ca.OP_TAN, _TRIG, 1e6, escapes=_holds_pole, tight_flags=False),
-    _op("asin", 1, ca.asin, lambda x: _where(abs(x) <= 1, lambda: mp.asin(x)), ca.OP_ASIN,
+    _op("sin", 1, ca.sin, mp.sin, _TRIG, 1e6),
+    _op("cos", 1, ca.cos, mp.cos, _TRIG, 1e6),
+    _op("tan", 1, ca.tan, _tan, _TRIG, 1e6, escapes=_holds_pole, tight_flags=False),
+    _op("asin", 1, ca.asin, lambda x: _where(abs(x) <= 1, lambda: mp.asin(x)),
         special(1.0, -1.0, 0.0), 2.0, escapes=lambda a: a[0] < -1 or a[1] > 1),
-    _op("acos", 1, ca.acos, lambda x: _where(abs(x) <= 1, lambda: mp.acos(x)), ca.OP_ACOS,
+    _op("acos", 1, ca.acos, lambda x: _where(abs(x) <= 1, lambda: mp.acos(x)),
         special(1.0, -1.0, 0.0), 2.0, escapes=lambda a: a[0] < -1 or a[1] > 1),
-    _op("atan", 1, ca.atan, mp.atan, ca.OP_ATAN, special(0.0, 1.0, 1e300, -1e300), MAX,
+    _op("atan", 1, ca.atan, mp.atan, special(0.0, 1.0, 1e300, -1e300), MAX,
         unbounded=True),
-    _op("atan2", 2, lambda y, x: ca.atan2(y, x), _atan2, ca.OP_ATAN2,
+    _op("atan2", 2, lambda y, x: ca.atan2(y, x), _atan2,
         (special(0.0, -0.0, 1.0, -1e-300), special(0.0, -0.0, -1.0, 1.0)), (10.0, 10.0),
         jumps=_atan2_jump),
-    _op("sinh", 1, ca.sinh, mp.sinh, ca.OP_SINH, special(0.0, 710.0, -710.0, 1e-300), 720.0),
-    _op("cosh", 1, ca.cosh, mp.cosh, ca.OP_COSH, special(0.0, -0.0, 710.0, -710.0), 720.0),
-    _op("tanh", 1, ca.tanh, mp.tanh, ca.OP_TANH, special(0.0, 20.0, -20.0, 1e-300), 40.0),
-    _op("asinh", 1, ca.asinh, mp.asinh, ca.OP_ASINH, special(0.0, 1e300, -1e300), MAX),
-    _op("acosh", 1, ca.acosh, lambda x: _where(x >= 1, lambda: mp.acosh(x)), ca.OP_ACOSH,
+    _op("sinh", 1, ca.sinh, mp.sinh, special(0.0, 710.0, -710.0, 1e-300), 720.0),
+    _op("cosh", 1, ca.cosh, mp.cosh, special(0.0, -0.0, 710.0, -710.0), 720.0),
+    _op("tanh", 1, ca.tanh, mp.tanh, special(0.0, 20.0, -20.0, 1e-300), 40.0),
+    _op("asinh", 1, ca.asinh, mp.asinh, special(0.0, 1e300, -1e300), MAX),
+    _op("acosh", 1, ca.acosh, lambda x: _where(x >= 1, lambda: mp.acosh(x)),
         special(1.0, MAX, 0.0), 1e300, escapes=lambda a: a[0] < 1),
-    _op("atanh", 1, ca.atanh, lambda x: _where(abs(x) < 1, lambda: mp.atanh(x)), ca.OP_ATANH,
+    _op("atanh", 1, ca.atanh, lambda x: _where(abs(x) < 1, lambda: mp.atanh(x)),
         special(1.0, -1.0, 0.0), 2.0, escapes=lambda a: a[0] <= -1 or a[1] >= 1),
-    _op("erf", 1, ca.erf, mp.erf, ca.OP_ERF, special(0.0, 6.0, -6.0, 1e-300), 30.0),
-    _op("fabs", 1, ca.fabs, abs, ca.OP_FABS, _ZERO, MAX, unbounded=True),
-    _op("fmin", 2, ca.fmin, min, ca.OP_FMIN, _ZERO, 1e3, unbounded=True, related=True),
-    _op("fmax", 2, ca.fmax, max, ca.OP_FMAX, _ZERO, 1e3, unbounded=True, related=True),
-    _op("hypot", 2, ca.hypot, mp.hypot, ca.OP_HYPOT, special(0.0, 1e300, 1e-300, -1e300), MAX),
-    _op("floor", 1, ca.floor, mp.floor, ca.OP_FLOOR, _INTS, 1e6,
+    _op("erf", 1, ca.erf, mp.erf, special(0.0, 6.0, -6.0, 1e-300), 30.0),
+    _op("fabs", 1, ca.fabs, abs, _ZERO, MAX, unbounded=True),
+    _op("fmin", 2, ca.fmin, min, _ZERO, 1e3, unbounded=True, related=True),
+    _op("fmax", 2, ca.fmax, max, _ZERO, 1e3, unbounded=True, related=True),
+    _op("hypot", 2, ca.hypot, mp.hypot, special(0.0, 1e300, 1e-300, -1e300), MAX),
+    _op("floor", 1, ca.floor, mp.floor, _INTS, 1e6,
         jumps=_step_jump(np.floor), unbounded=True),
-    _op("ceil", 1, ca.ceil, mp.ceil, ca.OP_CEIL, _INTS, 1e6,
+    _op("ceil", 1, ca.ceil, mp.ceil, _INTS, 1e6,
         jumps=_step_jump(np.ceil), unbounded=True),
-    _op("sign", 1, ca.sign, mp.sign, ca.OP_SIGN, _ZERO, 1e3,
+    _op("sign", 1, ca.sign, mp.sign, _ZERO, 1e3,
         jumps=_step_jump(np.sign), unbounded=True),
-    _op("lt", 2, lambda x, y: x < y, lambda x, y: _truth(x < y), ca.OP_LT, _ZERO, 1e3,
+    _op("lt", 2, lambda x, y: x < y, lambda x, y: _truth(x < y), _ZERO, 1e3,
         jumps=_lt_jump, unbounded=True, related=True),
-    _op("le", 2, lambda x, y: x <= y, lambda x, y: _truth(x <= y), ca.OP_LE, _ZERO, 1e3,
+    _op("le", 2, lambda x, y: x <= y, lambda x, y: _truth(x <= y), _ZERO, 1e3,
         jumps=_le_jump, unbounded=True, related=True),
-    _op("eq", 2, lambda x, y: x == y, lambda x, y: _truth(x == y), ca.OP_EQ, _ZERO, 1e3,
+    _op("eq", 2, lambda x, y: x == y, lambda x, y: _truth(x == y), _ZERO, 1e3,
         jumps=_eq_jump, unbounded=True, related=True),
-    _op("ne", 2, lambda x, y: x != y, lambda x, y: _truth(x != y), ca.OP_NE, _ZERO, 1e3,
+    _op("ne", 2, lambda x, y: x != y, lambda x, y: _truth(x != y), _ZERO, 1e3,
         jumps=_eq_jump, unbounded=True, related=True),
-    _op("not", 1, ca.logic_not, lambda x: _truth(x == 0), ca.OP_NOT, _ZERO, 1e3,
+    _op("not", 1, ca.logic_not, lambda x: _truth(x == 0), _ZERO, 1e3,
         jumps=_cond_jump, unbounded=True),
-    _op("and", 2, ca.logic_and, lambda x, y: _truth(x != 0 and y != 0), ca.OP_AND, _ZERO, 1e3,
+    _op("and", 2, ca.logic_and, lambda x, y: _truth(x != 0 and y != 0), _ZERO, 1e3,
         jumps=lambda a, b: _undecided(_may_be_nonzero(a) and _may_be_nonzero(b),
                                       _may_be_zero(a) or _may_be_zero(b)), unbounded=True),
-    _op("or", 2, ca.logic_or, lambda x, y: _truth(x != 0 or y != 0), ca.OP_OR, _ZERO, 1e3,
+    _op("or", 2, ca.logic_or, lambda x, y: _truth(x != 0 or y != 0), _ZERO, 1e3,
         jumps=lambda a, b: _undecided(_may_be_nonzero(a) or _may_be_nonzero(b),
                                       _may_be_zero(a) and _may_be_zero(b)), unbounded=True),
-    _op("if_else", 3, ca.if_else, lambda c, a, b: a if c != 0 else b, ca.OP_IF_ELSE_ZERO,
-        _ZERO, 1e3, jumps=_cond_jump, unbounded=True),
+    _op("if_else", 3, ca.if_else, lambda c, a, b: a if c != 0 else b, _ZERO, 1e3,
+        operation="if_else_zero", jumps=_cond_jump, unbounded=True),
     _op("if_else_zero", 2, lambda c, a: ca.if_else(c, a, 0), lambda c, a: a if c != 0 else 0,
-        ca.OP_IF_ELSE_ZERO, _ZERO, 1e3, jumps=_cond_jump, unbounded=True),
+        _ZERO, 1e3, jumps=_cond_jump, unbounded=True),
 ]}
 
 
@@ -483,8 +491,41 @@ def test_edge_box(name: str, box_list: list[Box], backend: str) -> None:
     check_box(OPS[name], box_list, np.random.default_rng(0), backend)
 
 
-def test_table_covers_every_supported_operation() -> None:
-    assert {op.opcode for op in OPS.values()} == set(SUPPORTED_OPS) - _STRUCTURAL
+def test_table_covers_every_registered_operation() -> None:
+    """Every operation of the registry has an exact entry here, and every entry is registered
+    (``opcode`` looks the entry's operation up in the registry)."""
+    registered = {o.opcode for o in OPERATIONS.values() if not (o.structural or o.fused)}
+    assert {op.opcode for op in OPS.values()} == registered == set(SUPPORTED_OPS) - STRUCTURAL_OPS
+
+
+def test_every_rule_is_checked_on_both_evaluators() -> None:
+    """The tapes of the table apply every registered rule on their input boxes (not only on
+    folded constants), the fused selection included, so the enclosure and edge-box tests,
+    parametrised over both evaluators, check each numpy rule and each C rule against mpmath."""
+    applied = {node.op for f in _FUNCTIONS.values() for k, node in enumerate(f.tape.nodes)
+               if f.tape.live[k] and not f.tape.constant[k]}
+    assert {o.opcode for o in OPERATIONS.values() if not o.structural} <= applied
+
+
+def test_every_c_rule_is_defined() -> None:
+    """Each registered C rule is defined in certq/native/interval.c (directly or by one of its
+    rule-making macros)."""
+    source = native.read_source("interval.c")
+    for o in OPERATIONS.values():
+        if not o.structural:
+            assert re.search(rf"(\bvoid {o.c_rule}\(|^RULE {o.c_rule}\(|^[A-Z_]+\({o.c_rule},)",
+                             source, re.M), (o.name, o.c_rule)
+
+
+def test_a_record_without_its_rules_is_refused() -> None:
+    """A registered operation must bring a numpy rule of its arity and a C rule."""
+    fmin = OPERATIONS[code("fmin")]
+    with pytest.raises(TypeError, match="without a C rule"):
+        dataclasses.replace(fmin, c_rule=None)
+    with pytest.raises(TypeError, match="without a numpy rule"):
+        dataclasses.replace(fmin, rule=None)
+    with pytest.raises(TypeError, match="takes 2 arguments, not 2 operands and flags"):
+        dataclasses.replace(fmin, flagged=True)
 
 
 @pytest.mark.parametrize("name", sorted(OPS))
@@ -1041,11 +1082,11 @@ def test_tape_queries() -> None:
 
 
 # ---------------------------------------------------------------------- compiled tapes
-# Operations whose rules use IEEE arithmetic only (no libm call): the C rules must agree with
-# numpy's bit for bit on them, flags included. The others are checked for enclosure above.
-_IEEE_OPS = ["add", "sub", "mul", "div", "neg", "sq", "twice", "sqrt", "inv", "fabs", "fmin",
-             "fmax", "floor", "ceil", "sign", "lt", "le", "eq", "ne", "not", "and", "or",
-             "if_else", "if_else_zero"]
+# Entries whose tapes apply only rules registered as IEEE-exact (no libm call): the C rules
+# must agree with numpy's bit for bit on them, flags included. The others are checked for
+# enclosure above.
+_IEEE_OPS = sorted(name for name in OPS if all(OPERATIONS[node.op].ieee
+                                               for node in _FUNCTIONS[("numpy", name)].tape.nodes))
 needs_c = pytest.mark.skipif(not compiled.available(), reason="no C compiler for compiled tapes")
 
 
@@ -1137,7 +1178,8 @@ def test_compiled_grid_matches_numpy_slab_by_slab() -> None:
     """Slab after slab of rows, cells and centres alternating, as an abstraction calls it: the
     compiled tape reuses what does not depend on the slab's axis and stays equal to numpy."""
     rng = np.random.default_rng(7)
-    fc, fn = IntervalFunction(_slab_expr(), backend="c"), IntervalFunction(_slab_expr(), "f", "numpy")
+    fc = IntervalFunction(_slab_expr(), backend="c")
+    fn = IntervalFunction(_slab_expr(), "f", "numpy")
     y = np.sort(rng.uniform(-1, 2, (2, 1, 30, 1)), axis=0)
     u = np.sort(rng.uniform(-1, 1, (2, 1, 1, 20)), axis=0)
     centres = [(y.mean(0), y.mean(0)), (u.mean(0), u.mean(0))]

@@ -1,6 +1,7 @@
-"""certq.interval against mpmath at 60 digits: the libm error budget, special-value tables
-(infinite ends, signed zeros, zero divisors), rounding edges of the trigonometric functions,
-integer powers, atan2 and its cut, selections, broadcasting and tightness."""
+"""The interval rules of certq.inclusion (interval, arithmetic, elementary, steps) against
+mpmath at 60 digits: the libm error budget, special-value tables (infinite ends, signed zeros,
+zero divisors), rounding edges of the trigonometric functions, integer powers, atan2 and its
+cut, selections, broadcasting and tightness."""
 
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.special import erf as scipy_erf
 
-from certq.inclusion import interval as iv
+from certq.inclusion import arithmetic as ar, elementary as el, interval as iv, steps as sp
+from certq.inclusion.ops import OPERATIONS, code
 
 mp.mp.dps = 60
 MAX = float(np.finfo(float).max)
@@ -153,47 +155,45 @@ def _truth(b: bool) -> mp.mpf:
     return mp.mpf(int(b))
 
 
-_UNARY_EXACT: dict[str, tuple[Callable, Callable]] = {
-    "neg": (iv.neg, lambda x: -x), "twice": (iv.twice, lambda x: 2 * x),
-    "sq": (iv.sq, lambda x: x * x), "fabs": (iv.fabs, abs), "exp": (iv.exp, mp.exp),
-    "expm1": (iv.expm1, mp.expm1), "atan": (iv.atan, mp.atan), "sinh": (iv.sinh, mp.sinh),
-    "cosh": (iv.cosh, mp.cosh), "tanh": (iv.tanh, mp.tanh), "asinh": (iv.asinh, mp.asinh),
-    "erf": (iv.erf, mp.erf), "sin": (iv.sin, mp.sin), "cos": (iv.cos, mp.cos),
-    "sqrt": (iv.sqrt, lambda x: _defined(x >= 0, lambda: mp.sqrt(x))),
-    "inv": (iv.inv, lambda x: _defined(x != 0, lambda: 1 / x)),
-    "log": (iv.log, lambda x: _defined(x > 0, lambda: mp.log(x))),
-    "log1p": (iv.log1p, lambda x: _defined(x > -1, lambda: mp.log1p(x))),
-    "asin": (iv.asin, lambda x: _defined(abs(x) <= 1, lambda: mp.asin(x))),
-    "acos": (iv.acos, lambda x: _defined(abs(x) <= 1, lambda: mp.acos(x))),
-    "acosh": (iv.acosh, lambda x: _defined(x >= 1, lambda: mp.acosh(x))),
-    "atanh": (iv.atanh, lambda x: _defined(abs(x) < 1, lambda: mp.atanh(x))),
-    "tan": (iv.tan, mp.tan), "floor": (iv.floor, mp.floor), "ceil": (iv.ceil, mp.ceil),
-    "sign": (iv.sign, mp.sign), "not": (iv.not_, lambda x: _truth(x == 0)),
+# The exact referee of each operation; its interval rule (and whether that takes Flags) is the
+# one the operation registry gives the evaluators.
+_UNARY_EXACT: dict[str, Callable] = {
+    "neg": lambda x: -x, "twice": lambda x: 2 * x, "sq": lambda x: x * x, "fabs": abs,
+    "exp": mp.exp, "expm1": mp.expm1, "atan": mp.atan, "sinh": mp.sinh, "cosh": mp.cosh,
+    "tanh": mp.tanh, "asinh": mp.asinh, "erf": mp.erf, "sin": mp.sin, "cos": mp.cos,
+    "sqrt": lambda x: _defined(x >= 0, lambda: mp.sqrt(x)),
+    "inv": lambda x: _defined(x != 0, lambda: 1 / x),
+    "log": lambda x: _defined(x > 0, lambda: mp.log(x)),
+    "log1p": lambda x: _defined(x > -1, lambda: mp.log1p(x)),
+    "asin": lambda x: _defined(abs(x) <= 1, lambda: mp.asin(x)),
+    "acos": lambda x: _defined(abs(x) <= 1, lambda: mp.acos(x)),
+    "acosh": lambda x: _defined(x >= 1, lambda: mp.acosh(x)),
+    "atanh": lambda x: _defined(abs(x) < 1, lambda: mp.atanh(x)),
+    "tan": mp.tan, "floor": mp.floor, "ceil": mp.ceil, "sign": mp.sign,
+    "not": lambda x: _truth(x == 0),
 }
-_BINARY_EXACT: dict[str, tuple[Callable, Callable]] = {
-    "add": (iv.add, lambda x, y: x + y), "sub": (iv.sub, lambda x, y: x - y),
-    "mul": (iv.mul, lambda x, y: x * y), "fmin": (iv.fmin, min), "fmax": (iv.fmax, max),
-    "div": (iv.div, lambda x, y: _defined(y != 0, lambda: x / y)),
-    "hypot": (iv.hypot, mp.hypot),
-    "atan2": (iv.atan2, lambda y, x: mp.mpf(0) if x == y == 0 else mp.atan2(y, x)),
-    "lt": (iv.lt, lambda x, y: _truth(x < y)), "le": (iv.le, lambda x, y: _truth(x <= y)),
-    "eq": (iv.eq, lambda x, y: _truth(x == y)), "ne": (iv.ne, lambda x, y: _truth(x != y)),
-    "and": (iv.and_, lambda x, y: _truth(x != 0 and y != 0)),
-    "or": (iv.or_, lambda x, y: _truth(x != 0 or y != 0)),
+_BINARY_EXACT: dict[str, Callable] = {
+    "add": lambda x, y: x + y, "sub": lambda x, y: x - y, "mul": lambda x, y: x * y,
+    "fmin": min, "fmax": max, "div": lambda x, y: _defined(y != 0, lambda: x / y),
+    "hypot": mp.hypot, "atan2": lambda y, x: mp.mpf(0) if x == y == 0 else mp.atan2(y, x),
+    "lt": lambda x, y: _truth(x < y), "le": lambda x, y: _truth(x <= y),
+    "eq": lambda x, y: _truth(x == y), "ne": lambda x, y: _truth(x != y),
+    "and": lambda x, y: _truth(x != 0 and y != 0),
+    "or": lambda x, y: _truth(x != 0 or y != 0),
 }
-_FLAGGED = {"sqrt", "inv", "log", "log1p", "asin", "acos", "acosh", "atanh", "tan", "floor",
-            "ceil", "sign", "not", "div", "lt", "le", "eq", "ne", "and", "or", "atan2", "pow"}
 
 
-def _call(name: str, fn: Callable, args: list, flags: iv.Flags):
+def _call(name: str, args: list, flags: iv.Flags):
+    """The registered numpy rule of the operation ``name`` on ``args``."""
+    op = OPERATIONS[code(name)]
     with np.errstate(all="ignore"):  # the table is full of 0 * inf and inf - inf
-        return fn(*args, flags) if name in _FLAGGED else fn(*args)
+        return op.rule(*args, flags) if op.flagged else op.rule(*args)
 
 
 @lru_cache(maxsize=None)
 def _exact_cached(name: str, point: tuple) -> mp.mpf | None:
     table = _UNARY_EXACT if len(point) == 1 else _BINARY_EXACT
-    return table[name][1](*point)
+    return table[name](*point)
 
 
 @pytest.mark.parametrize("name", sorted(_UNARY_EXACT))
@@ -202,7 +202,7 @@ def test_unary_special_values(name: str) -> None:
     lo = np.array([b[0] for b in _BOXES])
     hi = np.array([b[1] for b in _BOXES])
     flags = iv.Flags()
-    r_lo, r_hi = np.broadcast_arrays(*_call(name, _UNARY_EXACT[name][0], [(lo, hi)], flags))
+    r_lo, r_hi = np.broadcast_arrays(*_call(name, [(lo, hi)], flags))
     undefined = np.broadcast_to(flags.undefined, lo.shape)
     for k, box in enumerate(_BOXES):
         for x in _inside(box):
@@ -219,7 +219,7 @@ def test_binary_special_values(name: str) -> None:
     a = np.array([b for b in _PAIR_BOXES for _ in _PAIR_BOXES])
     b = np.array([c for _ in _PAIR_BOXES for c in _PAIR_BOXES])
     flags = iv.Flags()
-    r = _call(name, _BINARY_EXACT[name][0], [(a[:, 0], a[:, 1]), (b[:, 0], b[:, 1])], flags)
+    r = _call(name, [(a[:, 0], a[:, 1]), (b[:, 0], b[:, 1])], flags)
     r_lo, r_hi = np.broadcast_arrays(*r)
     undefined = np.broadcast_to(flags.undefined, r_lo.shape)
     for k in range(len(a)):
@@ -234,26 +234,26 @@ def test_binary_special_values(name: str) -> None:
 
 def test_nan_survives_multiplication() -> None:
     """A NaN bound is an unknown value: only a zero factor may clear it (0 * inf = 0)."""
-    lo, hi = iv.mul((np.nan, 1.0), (2.0, 3.0))
+    lo, hi = ar.mul((np.nan, 1.0), (2.0, 3.0))
     assert np.isnan(lo)
-    lo, hi = iv.mul((0.0, 0.0), (-INF, INF))
+    lo, hi = ar.mul((0.0, 0.0), (-INF, INF))
     assert lo <= 0 <= hi and -1e-300 < lo and hi < 1e-300
-    lo, hi = iv.mul((0.0, 0.0), (np.nan, np.nan))
+    lo, hi = ar.mul((0.0, 0.0), (np.nan, np.nan))
     assert lo <= 0 <= hi
 
 
 def test_overflow_keeps_finite_bounds() -> None:
     """Results past the float range: a lower bound never becomes +inf or NaN (and mirrored)."""
     f = iv.Flags()
-    assert iv.exp((800.0, 801.0))[0] == pytest.approx(MAX, rel=1e-14)
-    assert iv.twice((1e308, 1e308)) == (MAX, INF)
-    assert iv.twice((-1e308, -1e308)) == (-INF, -MAX)
-    assert iv.sinh((-801.0, -800.0))[1] == pytest.approx(-MAX, rel=1e-14)
-    assert iv.cosh((-801.0, 800.0)) == (1.0, INF)
-    assert iv.pow_((-INF, -2.0), (3.0, 3.0), f)[1] < -7.99
-    assert iv.log((0.0, 1.0), f)[0] == -INF and f.undefined
-    assert not np.isnan(iv.atanh((-1.0, 1.0), iv.Flags())).any()
-    assert not np.isnan(iv.pow_((0.0, 1.0), (-1.5, -1.5), iv.Flags())).any()
+    assert el.exp((800.0, 801.0))[0] == pytest.approx(MAX, rel=1e-14)
+    assert ar.twice((1e308, 1e308)) == (MAX, INF)
+    assert ar.twice((-1e308, -1e308)) == (-INF, -MAX)
+    assert el.sinh((-801.0, -800.0))[1] == pytest.approx(-MAX, rel=1e-14)
+    assert el.cosh((-801.0, 800.0)) == (1.0, INF)
+    assert el.pow_((-INF, -2.0), (3.0, 3.0), f)[1] < -7.99
+    assert el.log((0.0, 1.0), f)[0] == -INF and f.undefined
+    assert not np.isnan(el.atanh((-1.0, 1.0), iv.Flags())).any()
+    assert not np.isnan(el.pow_((0.0, 1.0), (-1.5, -1.5), iv.Flags())).any()
 
 
 # ---------------------------------------------------------- trigonometric rounding edges
@@ -271,17 +271,17 @@ def test_trig_extrema_and_poles_at_large_arguments() -> None:
     holding = (np.nextafter(near, -INF), np.nextafter(near, INF))
     beside = [(near, near), (np.nextafter(near, INF), np.nextafter(np.nextafter(near, INF), INF)),
               (np.nextafter(np.nextafter(near, -INF), -INF), np.nextafter(near, -INF))]
-    s_box, c_box = iv.sin(holding), iv.cos(holding)
+    s_box, c_box = el.sin(holding), el.cos(holding)
     t_flags = iv.Flags()
-    iv.tan(holding, t_flags)
+    el.tan(holding, t_flags)
     for k, (j, e) in enumerate(zip(m, exact)):
         assert contains(s_box[0][k], s_box[1][k], mp.sin(e)), (j, "sin")
         assert contains(c_box[0][k], c_box[1][k], mp.cos(e)), (j, "cos")
         assert t_flags.undefined[k] or j % 2 == 0, (j, "tan pole")
     for box in beside:
-        s, c = iv.sin(box), iv.cos(box)
+        s, c = el.sin(box), el.cos(box)
         t_flags = iv.Flags()
-        t = iv.tan(box, t_flags)
+        t = el.tan(box, t_flags)
         for k in range(len(m)):
             for x in (mp.mpf(float(box[0][k])), mp.mpf(float(box[1][k]))):
                 assert contains(s[0][k], s[1][k], mp.sin(x))
@@ -291,11 +291,11 @@ def test_trig_extrema_and_poles_at_large_arguments() -> None:
 
 def test_trig_box_near_half_pi() -> None:
     box = (np.nextafter(np.pi / 2, 0), np.nextafter(np.pi / 2, INF))  # holds the real pi / 2
-    assert iv.sin(box)[1] == 1.0 and iv.cos(box)[0] < 0 < iv.cos(box)[1]
+    assert el.sin(box)[1] == 1.0 and el.cos(box)[0] < 0 < el.cos(box)[1]
     flags = iv.Flags()
-    assert iv.tan(box, flags) == (-INF, INF) and flags.undefined
+    assert el.tan(box, flags) == (-INF, INF) and flags.undefined
     wide = (-1e7, -1e7)
-    assert iv.sin(wide) == (-1.0, 1.0)
+    assert el.sin(wide) == (-1.0, 1.0)
 
 
 # ------------------------------------------------------------------- integer powers
@@ -313,7 +313,7 @@ def _check_power(case: tuple[int, float, float]) -> None:
     n, lo, hi = case
     flags = iv.Flags()
     with np.errstate(over="ignore", divide="ignore", under="ignore"):
-        r = iv.pow_((lo, hi), (float(n), float(n)), flags)
+        r = el.pow_((lo, hi), (float(n), float(n)), flags)
     for x in {lo, hi, lo / 2 + hi / 2, float(np.nextafter(lo, hi)), float(np.nextafter(hi, lo))}:
         x = min(max(x, lo), hi)
         if x == 0 and n < 0:
@@ -342,7 +342,7 @@ def test_power_cases() -> None:
     def pw(a, b):
         f = iv.Flags()
         with np.errstate(divide="ignore"):
-            r = iv.pow_(a, b, f)
+            r = el.pow_(a, b, f)
         return (float(r[0]), float(r[1])), bool(f.undefined)
 
     (lo, hi), und = pw((0.0, 4.0), (0.5, 0.5))
@@ -360,7 +360,7 @@ def test_power_cases() -> None:
     (lo, hi), und = pw((0.5, 2.0), (-1.0, 2.0))             # corners of a 2-d box
     assert lo <= 0.25 and hi >= 4.0 and not und
     # an exponent array that is constant is not mistaken for a scalar (used to raise)
-    r = iv.pow_((2.0, 2.0), (2.0, np.array([2.0, 3.0])), iv.Flags())
+    r = el.pow_((2.0, 2.0), (2.0, np.array([2.0, 3.0])), iv.Flags())
     assert np.shape(r[1]) == (2,) and r[1][1] >= 8.0
 
 
@@ -370,7 +370,7 @@ def test_atan2_cut_and_signed_zeros() -> None:
     angle jumps only where y also reaches below 0, or at the origin."""
     def at(y, x):
         f = iv.Flags()
-        lo, hi = iv.atan2(y, x, f)
+        lo, hi = el.atan2(y, x, f)
         return float(lo), float(hi), bool(f.jump)
 
     lo, hi, jump = at((-0.0, 1.0), (-2.0, -1.0))
@@ -382,7 +382,7 @@ def test_atan2_cut_and_signed_zeros() -> None:
     assert at((0.0, 0.0), (0.0, 0.0))[2]
     lo, hi, jump = at((-1.0, 1.0), (1.0, 2.0))
     assert not jump and lo < -0.78 and hi > 0.78 and hi < 0.8
-    assert iv.atan2((1.0, 2.0), (1.0, 2.0)) == iv.atan2((1.0, 2.0), (1.0, 2.0), iv.Flags())
+    assert el.atan2((1.0, 2.0), (1.0, 2.0)) == el.atan2((1.0, 2.0), (1.0, 2.0), iv.Flags())
 
 
 # --------------------------------------------------------------- selections and logic
@@ -393,26 +393,26 @@ def test_select() -> None:
     a = (np.array([0.0, np.nan, 0.0, 5.0]), np.array([1.0, np.nan, 1.0, 6.0]))
     b = (np.array([np.nan, 3.0, 10.0, 7.0]), np.array([np.nan, 4.0, 11.0, 8.0]))
     f = iv.Flags()
-    lo, hi = iv.select(c, a, b, f)
+    lo, hi = sp.select(c, a, b, f)
     assert lo.tolist() == [0.0, 3.0, 0.0, 5.0] and hi.tolist() == [1.0, 4.0, 11.0, 8.0]
     assert f.jump.tolist() == [False, False, True, True]
     f = iv.Flags()
-    assert iv.select((1.0, 1.0), (2.0, 3.0), (np.nan, np.nan), f) == (2.0, 3.0) and not f.jump
-    lo, hi = iv.if_else_zero((0.0, 1.0), (5.0, 6.0), iv.Flags())
+    assert sp.select((1.0, 1.0), (2.0, 3.0), (np.nan, np.nan), f) == (2.0, 3.0) and not f.jump
+    lo, hi = sp.if_else_zero((0.0, 1.0), (5.0, 6.0), iv.Flags())
     assert (lo, hi) == (0.0, 6.0)
 
 
 def test_steps_and_truth_flags() -> None:
     f = iv.Flags()
-    lo, hi = iv.floor((np.array([0.5, 1.0, -0.5]), np.array([1.0, 1.5, -0.0])), f)
+    lo, hi = sp.floor((np.array([0.5, 1.0, -0.5]), np.array([1.0, 1.5, -0.0])), f)
     assert lo.tolist() == [0.0, 1.0, -1.0] and f.jump.tolist() == [True, False, True]
     f = iv.Flags()
-    iv.sign((np.array([-0.0, -1.0, 1.0]), np.array([0.0, 0.0, 2.0])), f)
+    sp.sign((np.array([-0.0, -1.0, 1.0]), np.array([0.0, 0.0, 2.0])), f)
     assert f.jump.tolist() == [False, True, False]
     f = iv.Flags()
-    assert iv.le((0.0, 1.0), (1.0, 2.0), f) == (1.0, 1.0) and not f.jump
+    assert sp.le((0.0, 1.0), (1.0, 2.0), f) == (1.0, 1.0) and not f.jump
     f = iv.Flags()
-    assert iv.lt((0.0, 1.0), (1.0, 2.0), f) == (0.0, 1.0) and f.jump
+    assert sp.lt((0.0, 1.0), (1.0, 2.0), f) == (0.0, 1.0) and f.jump
     assert iv.hull((0.0, 1.0), (-1.0, 0.5)) == (-1.0, 1.0)
     assert iv.nonzero((np.array([1.0, -1.0, 0.0]), np.array([2.0, 1.0, 0.0]))).tolist() == \
         [True, False, False]
@@ -420,20 +420,15 @@ def test_steps_and_truth_flags() -> None:
 
 
 # ------------------------------------------------------------------- broadcasting
-_ALL = {**{k: v[0] for k, v in _UNARY_EXACT.items()}, **{k: v[0] for k, v in _BINARY_EXACT.items()},
-        "pow": iv.pow_}
-
-
-@pytest.mark.parametrize("name", sorted(_ALL))
+@pytest.mark.parametrize("name", sorted({*_UNARY_EXACT, *_BINARY_EXACT, "pow"}))
 def test_broadcasting(name: str) -> None:
     """Arguments of shapes (3, 1) and (1, 4) give results and flags that broadcast to (3, 4)."""
-    fn = _ALL[name]
     rng = np.random.default_rng(4)
     a_lo = rng.uniform(0.1, 0.4, (3, 1))
     b_lo = rng.uniform(0.1, 0.4, (1, 4))
     args = [(a_lo, a_lo + 0.3), (b_lo, b_lo + 0.3)][:1 if name in _UNARY_EXACT else 2]
     flags = iv.Flags()
-    out = _call(name, fn, args, flags)
+    out = _call(name, args, flags)
     shape = (3, 1) if len(args) == 1 else (3, 4)
     assert np.broadcast_shapes(np.shape(out[0]), np.shape(out[1]), shape) == shape
     assert np.broadcast_shapes(np.shape(flags.jump), np.shape(flags.undefined), shape) == shape
@@ -441,18 +436,17 @@ def test_broadcasting(name: str) -> None:
 
 
 # ---------------------------------------------------------------------- tightness
-_MONOTONE: dict[str, tuple[Callable, Callable, float, float, bool]] = {
-    # name: (interval function, exact, domain lo, domain hi, increasing)
-    "exp": (iv.exp, mp.exp, -745.0, 709.0, True), "log": (iv.log, mp.log, 5e-324, MAX, True),
-    "atan": (iv.atan, mp.atan, -MAX, MAX, True), "expm1": (iv.expm1, mp.expm1, -50.0, 709.0, True),
-    "log1p": (iv.log1p, mp.log1p, np.nextafter(-1.0, 0), MAX, True),
-    "sqrt": (iv.sqrt, mp.sqrt, 0.0, MAX, True), "sinh": (iv.sinh, mp.sinh, -709.0, 709.0, True),
-    "tanh": (iv.tanh, mp.tanh, -30.0, 30.0, True), "asinh": (iv.asinh, mp.asinh, -MAX, MAX, True),
-    "acosh": (iv.acosh, mp.acosh, 1.0, MAX, True), "erf": (iv.erf, mp.erf, -8.0, 8.0, True),
-    "asin": (iv.asin, mp.asin, -1.0, 1.0, True), "acos": (iv.acos, mp.acos, -1.0, 1.0, False),
-    "atanh": (iv.atanh, mp.atanh, np.nextafter(-1.0, 0), np.nextafter(1.0, 0), True),
+_MONOTONE: dict[str, tuple[Callable, float, float, bool]] = {
+    # name: (exact, domain lo, domain hi, increasing)
+    "exp": (mp.exp, -745.0, 709.0, True), "log": (mp.log, 5e-324, MAX, True),
+    "atan": (mp.atan, -MAX, MAX, True), "expm1": (mp.expm1, -50.0, 709.0, True),
+    "log1p": (mp.log1p, np.nextafter(-1.0, 0), MAX, True),
+    "sqrt": (mp.sqrt, 0.0, MAX, True), "sinh": (mp.sinh, -709.0, 709.0, True),
+    "tanh": (mp.tanh, -30.0, 30.0, True), "asinh": (mp.asinh, -MAX, MAX, True),
+    "acosh": (mp.acosh, 1.0, MAX, True), "erf": (mp.erf, -8.0, 8.0, True),
+    "asin": (mp.asin, -1.0, 1.0, True), "acos": (mp.acos, -1.0, 1.0, False),
+    "atanh": (mp.atanh, np.nextafter(-1.0, 0), np.nextafter(1.0, 0), True),
 }
-_FLAG_TAKERS = {"log", "log1p", "sqrt", "acosh", "asin", "acos", "atanh"}
 
 
 @st.composite
@@ -474,9 +468,8 @@ def _monotone_box(draw, lo_lim: float, hi_lim: float) -> tuple[float, float]:
 
 def _check_tight(name: str, box: tuple[float, float]) -> None:
     """The enclosure holds the exact range and is at most 64 ulps wider than it."""
-    fn, exact, _, _, increasing = _MONOTONE[name]
-    args = [box, iv.Flags()] if name in _FLAG_TAKERS else [box]
-    lo, hi = (float(v) for v in fn(*args))
+    exact, _, _, increasing = _MONOTONE[name]
+    lo, hi = (float(v) for v in _call(name, [box], iv.Flags()))
     e_lo, e_hi = exact(mp.mpf(box[0])), exact(mp.mpf(box[1]))
     e_lo, e_hi = (e_lo, e_hi) if increasing else (e_hi, e_lo)
     assert contains(lo, hi, e_lo) and contains(lo, hi, e_hi), (name, box, lo, hi)
@@ -489,7 +482,7 @@ def _check_tight(name: str, box: tuple[float, float]) -> None:
 @sweep(FAST // 2)
 @given(data=st.data())
 def test_monotone_tight(name: str, data) -> None:
-    _check_tight(name, data.draw(_monotone_box(*_MONOTONE[name][2:4])))
+    _check_tight(name, data.draw(_monotone_box(*_MONOTONE[name][1:3])))
 
 
 @pytest.mark.slow
@@ -497,4 +490,4 @@ def test_monotone_tight(name: str, data) -> None:
 @sweep(SLOW // 2)
 @given(data=st.data())
 def test_monotone_tight_slow(name: str, data) -> None:
-    _check_tight(name, data.draw(_monotone_box(*_MONOTONE[name][2:4])))
+    _check_tight(name, data.draw(_monotone_box(*_MONOTONE[name][1:3])))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from certq.inclusion.evaluate import SUPPORTED_OPS, UnsupportedOperation
+from certq.inclusion import SUPPORTED_OPS, UnsupportedOperation
 from certq.model.model import Model
 from certq.models import pendulum
 

@@ -1,58 +1,38 @@
-"""Interval tapes compiled to C: the rules of certq/interval.c in one loop nest per axis set.
+"""Interval tapes compiled to C: the rules of certq/native/interval.c in one loop nest per
+axis set.
 
-:func:`evaluate` runs an :class:`certq.inclusion.evaluate.IntervalFunction` on broadcasting boxes the
-way the numpy evaluator does, node for node with the same outward-rounded rules, but compiled:
-each node depends on a set of grid axes (those of the inputs in its cone), and the nodes of
-one axis set are computed together in one C loop nest over those axes, in registers. A node
-read by a larger axis set is stored in an array over its own axes, exactly as numpy broadcasting
-would store it, so a vehicle's Jacobian that depends on its heading and inputs only is still
-computed over headings x inputs, not over every cell. Nodes that depend on no input are folded
-once by the numpy rules and written into the source as exact hexadecimal constants.
+:class:`CompiledTape` runs a :class:`~certq.inclusion.tape.Tape` on broadcasting boxes the way
+the numpy evaluator (:mod:`certq.inclusion.evaluate`) does, node for node with the same
+outward-rounded rules, but compiled: each node depends on a set of grid axes (those of the
+inputs in its cone), and the nodes of one axis set are computed together in one C loop nest
+over those axes, in registers. A node read by a larger axis set is stored in an array over its
+own axes, exactly as numpy broadcasting would store it, so a vehicle's Jacobian that depends on
+its heading and inputs only is still computed over headings x inputs, not over every cell.
+Nodes that depend on no input are folded once by the numpy rules (the caller passes their
+values) and written into the source as exact hexadecimal constants.
 
 Kernels are generated per tape and per pattern of input axes, compiled by
-:mod:`certq.native` (cached on disk) and kept on the IntervalFunction.
+:mod:`certq.native` (cached on disk) and kept by the CompiledTape. The C rule of each node is
+named by the operation registry (:mod:`certq.inclusion.ops`).
 """
 
 from __future__ import annotations
 
 import ctypes
 from functools import lru_cache
-from pathlib import Path
-from typing import TYPE_CHECKING
 
-import casadi as ca
 import numpy as np
 
 from certq import native
-from certq.inclusion import interval as iv
-from certq.inclusion.tape import SELECT
-
-if TYPE_CHECKING:
-    from certq.inclusion.evaluate import IntervalFunction
+from certq.inclusion.interval import BIG_ANGLE, HALF_PI_HI, LIBM_ULPS, MAX, PI_HI, SLACK
+from certq.inclusion.ops import OPERATIONS, code
+from certq.inclusion.tape import Tape
+from certq.inclusion.values import NO, Value, output_value
 
 MIN_POINTS = 1 << 12  # below this many boxes, numpy's per-call overhead is small anyway
 _HISTORY = 4  # recent calls whose stored arrays a kernel keeps for reuse
-
-_RULES = {
-    ca.OP_ADD: "r_add", ca.OP_SUB: "r_sub", ca.OP_MUL: "r_mul", ca.OP_DIV: "r_div",
-    ca.OP_NEG: "r_neg", ca.OP_TWICE: "r_twice", ca.OP_INV: "r_inv", ca.OP_SQ: "r_sq",
-    ca.OP_SQRT: "r_sqrt", ca.OP_EXP: "r_exp", ca.OP_EXPM1: "r_expm1", ca.OP_LOG: "r_log",
-    ca.OP_LOG1P: "r_log1p", ca.OP_SIN: "r_sin", ca.OP_COS: "r_cos", ca.OP_TAN: "r_tan",
-    ca.OP_ASIN: "r_asin", ca.OP_ACOS: "r_acos", ca.OP_ATAN: "r_atan", ca.OP_ATAN2: "r_atan2",
-    ca.OP_SINH: "r_sinh", ca.OP_COSH: "r_cosh", ca.OP_TANH: "r_tanh", ca.OP_ASINH: "r_asinh",
-    ca.OP_ACOSH: "r_acosh", ca.OP_ATANH: "r_atanh", ca.OP_ERF: "r_erf", ca.OP_FABS: "r_fabs",
-    ca.OP_FMIN: "r_fmin", ca.OP_FMAX: "r_fmax", ca.OP_HYPOT: "r_hypot", ca.OP_FLOOR: "r_floor",
-    ca.OP_CEIL: "r_ceil", ca.OP_SIGN: "r_sign", ca.OP_LT: "r_lt", ca.OP_LE: "r_le",
-    ca.OP_EQ: "r_eq", ca.OP_NE: "r_ne", ca.OP_NOT: "r_not", ca.OP_AND: "r_and", ca.OP_OR: "r_or",
-    ca.OP_POW: "r_pow", ca.OP_CONSTPOW: "r_pow",
-}
-_SETS_JUMP = frozenset({ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE, ca.OP_NOT, ca.OP_AND, ca.OP_OR,
-                        ca.OP_FLOOR, ca.OP_CEIL, ca.OP_SIGN, ca.OP_ATAN2, ca.OP_IF_ELSE_ZERO,
-                        SELECT})
-_SETS_UNDEFINED = frozenset({ca.OP_DIV, ca.OP_INV, ca.OP_SQRT, ca.OP_LOG, ca.OP_LOG1P,
-                             ca.OP_ASIN, ca.OP_ACOS, ca.OP_ACOSH, ca.OP_ATANH, ca.OP_TAN,
-                             ca.OP_POW, ca.OP_CONSTPOW})
-_NO = np.zeros((), bool)
+_INPUT = code("input")
+_ZERO_OPERAND = ("0.0", "0.0", "0", "0")  # the C operand of a constant 0 without flags
 
 
 def available() -> bool:
@@ -60,22 +40,33 @@ def available() -> bool:
     return native.enabled()
 
 
-def evaluate(fn: IntervalFunction, args: list[tuple[np.ndarray, np.ndarray]],
-             required: bool = False) -> list[tuple] | None:
-    """The output values (lo, hi, jump, undefined) of ``fn`` on the boxes ``args``, or None
-    when the call is small or no compiler is available (unless ``required``)."""
-    shapes = [np.broadcast_shapes(np.shape(lo), np.shape(hi)) for lo, hi in args]
-    shape = np.broadcast_shapes(*shapes) if shapes else ()
-    if not required and (int(np.prod(shape)) < MIN_POINTS or not available()):
-        return None
-    ndim = len(shape)
-    padded = [(1,) * (ndim - len(s)) + tuple(s) for s in shapes]
-    input_masks = [_mask(p, shape) for p in padded]
-    key = (ndim, tuple(input_masks))
-    kernel = fn._kernels.get(key)
-    if kernel is None:
-        kernel = fn._kernels[key] = _Kernel(fn, input_masks, ndim)
-    return kernel(args, padded, shape)
+class CompiledTape:
+    """The compiled kernels of one tape, one per pattern of input axes, built on first use.
+
+    ``constants`` holds the values of the tape's constant live nodes, as the numpy evaluator
+    folds them.
+    """
+
+    def __init__(self, tape: Tape, constants: dict[int, Value]) -> None:
+        self.tape, self.constants = tape, constants
+        self._kernels: dict[tuple, _Kernel] = {}
+
+    def __call__(self, args: list[tuple[np.ndarray, np.ndarray]],
+                 required: bool = False) -> list[Value] | None:
+        """The output values (lo, hi, jump, undefined) on the boxes ``args``, or None when the
+        call is small or no compiler is available (unless ``required``)."""
+        shapes = [np.broadcast_shapes(np.shape(lo), np.shape(hi)) for lo, hi in args]
+        shape = np.broadcast_shapes(*shapes) if shapes else ()
+        if not required and (int(np.prod(shape)) < MIN_POINTS or not available()):
+            return None
+        ndim = len(shape)
+        padded = [(1,) * (ndim - len(s)) + tuple(s) for s in shapes]
+        input_masks = [_mask(p, shape) for p in padded]
+        key = (ndim, tuple(input_masks))
+        kernel = self._kernels.get(key)
+        if kernel is None:
+            kernel = self._kernels[key] = _Kernel(self.tape, self.constants, input_masks, ndim)
+        return kernel(args, padded, shape)
 
 
 def _mask(s: tuple[int, ...], shape: tuple[int, ...]) -> int:
@@ -89,10 +80,10 @@ def _sub_shape(mask: int, shape: tuple[int, ...]) -> tuple[int, ...]:
 class _Kernel:
     """One compiled kernel: the C source of a tape for one pattern of input axes."""
 
-    def __init__(self, fn: IntervalFunction, input_masks: list[int], ndim: int) -> None:
-        tape = fn.tape
+    def __init__(self, tape: Tape, constants: dict[int, Value], input_masks: list[int],
+                 ndim: int) -> None:
         self._history: list[tuple[list, dict]] = []  # recent calls, the latest first
-        self.tape, self.constants, self.ndim = tape, fn.constants, ndim
+        self.tape, self.constants, self.ndim = tape, constants, ndim
         self.input_masks = input_masks
         self.masks = tape.masks(input_masks)
         self._static_flags()
@@ -116,8 +107,9 @@ class _Kernel:
                 may_j.append(bool(np.any(j)))
                 may_u.append(bool(np.any(u)))
             else:
-                may_j.append(node.op in _SETS_JUMP or any(may_j[a] for a in node.args))
-                may_u.append(node.op in _SETS_UNDEFINED or any(may_u[a] for a in node.args))
+                op = OPERATIONS[node.op]
+                may_j.append(op.jumps or any(may_j[a] for a in node.args))
+                may_u.append(op.partial or any(may_u[a] for a in node.args))
         self.may_j, self.may_u = may_j, may_u
 
     def _plan(self) -> None:
@@ -126,7 +118,7 @@ class _Kernel:
         inputs, come first, so every operand is computed before it is read."""
         tape, masks = self.tape, self.masks
         computed = [k for k, node in enumerate(tape.nodes)
-                    if tape.live[k] and k not in self.constants and node.op != ca.OP_INPUT]
+                    if tape.live[k] and k not in self.constants and node.op != _INPUT]
         cones = tape.masks([1 << i for i in range(tape.n_inputs)])  # the inputs of each node
         keys = sorted({(masks[k], cones[k]) for k in computed},
                       key=lambda mc: (bin(mc[0]).count("1"), mc[0], bin(mc[1]).count("1"), mc[1]))
@@ -145,7 +137,7 @@ class _Kernel:
         # Buffers: one per scalar input, then one per stored computed node.
         self.buffer = {}
         for k, node in enumerate(tape.nodes):
-            if node.op == ca.OP_INPUT and tape.live[k]:
+            if node.op == _INPUT and tape.live[k]:
                 self.buffer[k] = node.input
         self.stored = [k for k in computed if k in stored]
         for b, k in enumerate(self.stored):
@@ -165,24 +157,26 @@ class _Kernel:
         if self.stage_of.get(a) == stage:
             return f"l{a}", f"h{a}", f"j{a}", f"u{a}"
         b, idx = self.buffer[a], self._index(self.masks[a])
-        j = f"J[{b}][{idx}]" if node.op != ca.OP_INPUT and self.may_j[a] else "0"
-        u = f"U[{b}][{idx}]" if node.op != ca.OP_INPUT and self.may_u[a] else "0"
+        j = f"J[{b}][{idx}]" if node.op != _INPUT and self.may_j[a] else "0"
+        u = f"U[{b}][{idx}]" if node.op != _INPUT and self.may_u[a] else "0"
         return f"L[{b}][{idx}]", f"H[{b}][{idx}]", j, u
 
     def _node(self, k: int, stage: int) -> list[str]:
         node = self.tape.nodes[k]
+        op = OPERATIONS[node.op]
         ops = [self._operand(a, stage) for a in node.args]
         out = [f"double l{k}, h{k}; flag j{k}, u{k};"]
-        if node.op in (SELECT, ca.OP_IF_ELSE_ZERO):
+        if op.selection:
             c, x = ops[0], ops[1]
-            y = ops[2] if node.op == SELECT else ("0.0", "0.0", "0", "0")
-            out.append(f"r_select({c[0]}, {c[1]}, {c[2]}, {c[3]}, {x[0]}, {x[1]}, {x[2]}, "
+            y = ops[2] if len(ops) > 2 else _ZERO_OPERAND
+            out.append(f"{op.c_rule}({c[0]}, {c[1]}, {c[2]}, {c[3]}, {x[0]}, {x[1]}, {x[2]}, "
                        f"{x[3]}, {y[0]}, {y[1]}, {y[2]}, {y[3]}, &l{k}, &h{k}, &j{k}, &u{k});")
             return out
-        out.append(f"j{k} = {' | '.join(o[2] for o in ops)}; u{k} = {' | '.join(o[3] for o in ops)};")
+        out.append(f"j{k} = {' | '.join(o[2] for o in ops)}; "
+                   f"u{k} = {' | '.join(o[3] for o in ops)};")
         a = ops[0]
-        b = ops[1] if len(ops) > 1 else ("0.0", "0.0", "0", "0")
-        if node.op in (ca.OP_POW, ca.OP_CONSTPOW):
+        b = ops[1] if len(ops) > 1 else _ZERO_OPERAND
+        if op.c_rule == "r_pow":  # integer exponents by cases, as the numpy rule takes them
             e = node.args[1]
             n = _integer_exponent(self.constants.get(e))
             if n is not None:
@@ -192,8 +186,7 @@ class _Kernel:
                 out.append(f"if ({b[0]} == {b[1]} && {b[0]} == floor({b[0]}) && "
                            f"fabs({b[0]}) <= 64) r_powi({a[0]}, {a[1]}, (int){b[0]}, &l{k}, "
                            f"&h{k}, &u{k}); else")
-        out.append(f"{_RULES[node.op]}({a[0]}, {a[1]}, {b[0]}, {b[1]}, &l{k}, &h{k}, &j{k}, "
-                   f"&u{k});")
+        out.append(f"{op.c_rule}({a[0]}, {a[1]}, {b[0]}, {b[1]}, &l{k}, &h{k}, &j{k}, &u{k});")
         return out
 
     def _store(self, k: int) -> list[str]:
@@ -260,13 +253,13 @@ class _Kernel:
             else:
                 sub = _sub_shape(self.masks[k], shape)
                 values[k] = (np.empty(sub), np.empty(sub),
-                             np.zeros(sub, bool) if self.may_j[k] else _NO,
-                             np.zeros(sub, bool) if self.may_u[k] else _NO)
+                             np.zeros(sub, bool) if self.may_j[k] else NO,
+                             np.zeros(sub, bool) if self.may_u[k] else NO)
             lo, hi, j, u = values[k]
             b = self.buffer[k]
             L[b], H[b] = lo.ctypes.data, hi.ctypes.data
-            J[b] = 0 if j is _NO else j.ctypes.data
-            U[b] = 0 if u is _NO else u.ctypes.data
+            J[b] = 0 if j is NO else j.ctypes.data
+            U[b] = 0 if u is NO else u.ctypes.data
         size = np.array(shape or (1,), np.int64)
         self.function(size.ctypes.data, L.ctypes.data, H.ctypes.data, J.ctypes.data,
                       U.ctypes.data, skip.ctypes.data)
@@ -275,15 +268,13 @@ class _Kernel:
                 a.flags.writeable = False
         kept = {k: v for k, v in values.items() if self.stage_cones[self.stage_of[k]] != self.cone}
         self._history = [(inputs, kept)] + self._history[:_HISTORY - 1]
-        from certq.inclusion.evaluate import output_value
-
         out = []
         for k in tape.outputs:
             if k in self.constants:
                 out.append(output_value(self.constants[k]))
-            elif tape.nodes[k].op == ca.OP_INPUT:
+            elif tape.nodes[k].op == _INPUT:
                 lo, hi = args[tape.nodes[k].input]
-                out.append(output_value((lo, hi, _NO, _NO)))
+                out.append(output_value((lo, hi, NO, NO)))
             else:
                 out.append(output_value(values[k]))
         return out
@@ -324,9 +315,9 @@ def _literal(x: object) -> str:
 
 @lru_cache(maxsize=1)
 def _header() -> str:
-    """certq/interval.c with its constants defined from the Python values."""
-    consts = {"LIBM_ULPS": float(iv.LIBM_ULPS), "MAXF": float(iv._MAX), "PI_HI": iv._PI_HI,
-              "HALF_PI_HI": iv._HALF_PI_HI, "BIG_ANGLE": iv._BIG_ANGLE, "PI": np.pi,
-              "HALF_PI": np.pi / 2, "TWO_PI": 2 * np.pi, "SLACK": iv.SLACK}
+    """certq/native/interval.c with its constants defined from the Python values."""
+    consts = {"LIBM_ULPS": float(LIBM_ULPS), "MAXF": float(MAX), "PI_HI": PI_HI,
+              "HALF_PI_HI": HALF_PI_HI, "BIG_ANGLE": BIG_ANGLE, "PI": np.pi,
+              "HALF_PI": np.pi / 2, "TWO_PI": 2 * np.pi, "SLACK": SLACK}
     defs = "".join(f"#define {k} ({_literal(v)})\n" for k, v in consts.items())
-    return defs + (Path(__file__).parents[1] / "native" / "interval.c").read_text()
+    return defs + native.read_source("interval.c")

@@ -2,13 +2,15 @@
 
 CasADi's instruction list reuses work slots; :class:`Tape` gives every instruction its own
 node id and names its operands by node, so that both interval evaluators (numpy in
-:mod:`certq.inclusion.evaluate`, C in :mod:`certq.inclusion.codegen`) read the same program. While reading, it
+:mod:`certq.inclusion.evaluate`, C in :mod:`certq.inclusion.codegen`) read the same program.
+While reading, it
 
 * fuses CasADi's ``if_else(c, a, b)``, written ``if_else_zero(c, a) + if_else_zero(!c, b)``,
   into one selection node with operands (c, a, b), so an undecided condition costs the hull of
   the branches and nothing more;
-* turns ``sign(x**2 + c)`` with a constant c > 0, which :func:`certq.inclusion.evaluate.
-  differentiable_form` multiplies its constants by, into the exact constant 1;
+* turns ``sign(x**2 + c)`` with a constant c > 0, which
+  :func:`certq.inclusion.forms.differentiable_form` multiplies its constants by, into the
+  exact constant 1;
 * drops nodes no output needs, and marks the nodes that depend on no input (``constant``):
   their values are the same for every box.
 """
@@ -19,7 +21,11 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-SELECT = -1  # the op code of a fused if_else node (CasADi's codes are non-negative)
+from certq.inclusion.ops import SELECT, code
+
+_CONST, _INPUT, _OUTPUT, _ASSIGN = code("const"), code("input"), code("output"), code("assign")
+_ADD, _SQ, _SIGN, _NOT = code("add"), code("sq"), code("sign"), code("not")
+_IF_ELSE_ZERO = code("if_else_zero")
 
 
 @dataclass(frozen=True)
@@ -47,15 +53,15 @@ class Tape:
         for k in range(fn.n_instructions()):
             op = fn.instruction_id(k)
             ins, outs = fn.instruction_input(k), fn.instruction_output(k)
-            if op == ca.OP_OUTPUT:
+            if op == _OUTPUT:
                 outputs[outs[1]] = writer[ins[0]]
                 continue
-            if op == ca.OP_ASSIGN:
+            if op == _ASSIGN:
                 writer[outs[0]] = writer[ins[0]]
                 continue
-            if op == ca.OP_CONST:
+            if op == _CONST:
                 node = Node(op, (), value=fn.instruction_constant(k))
-            elif op == ca.OP_INPUT:
+            elif op == _INPUT:
                 node = Node(op, (), input=offsets[ins[0]] + ins[1])
             else:
                 node = _simplified(nodes, Node(op, tuple(writer[i] for i in ins)))
@@ -81,7 +87,7 @@ class Tape:
         """Whether the node depends on no input."""
         const: list[bool] = []
         for node in self.nodes:
-            const.append(node.op != ca.OP_INPUT and all(const[a] for a in node.args))
+            const.append(node.op != _INPUT and all(const[a] for a in node.args))
         return const
 
     def last_use(self) -> list[int]:
@@ -100,7 +106,7 @@ class Tape:
         input's bit set of grid axes, the axes the node varies along."""
         out: list[int] = []
         for node in self.nodes:
-            if node.op == ca.OP_INPUT:
+            if node.op == _INPUT:
                 out.append(input_masks[node.input])
             else:
                 m = 0
@@ -112,23 +118,23 @@ class Tape:
 
 def _simplified(nodes: list[Node], node: Node) -> Node:
     """The fused form of an if_else pair, the constant 1 for an exact sign, else the node."""
-    if node.op == ca.OP_ADD:
+    if node.op == _ADD:
         first, second = node.args
         pair = _if_else_pair(nodes, first, second) or _if_else_pair(nodes, second, first)
         if pair is not None:
             return Node(SELECT, pair)
-    if node.op == ca.OP_SIGN and _is_exact_one(nodes, node.args[0]):
-        return Node(ca.OP_CONST, (), value=1.0)
+    if node.op == _SIGN and _is_exact_one(nodes, node.args[0]):
+        return Node(_CONST, (), value=1.0)
     return node
 
 
 def _if_else_pair(nodes: list[Node], first: int, second: int) -> tuple[int, int, int] | None:
     """(c, a, b) when ``first`` is if_else_zero(c, a) and ``second`` if_else_zero(!c, b)."""
     f, s = nodes[first], nodes[second]
-    if f.op != ca.OP_IF_ELSE_ZERO or s.op != ca.OP_IF_ELSE_ZERO:
+    if f.op != _IF_ELSE_ZERO or s.op != _IF_ELSE_ZERO:
         return None
     negation = nodes[s.args[0]]
-    if negation.op != ca.OP_NOT or negation.args[0] != f.args[0]:
+    if negation.op != _NOT or negation.args[0] != f.args[0]:
         return None
     return f.args[0], f.args[1], s.args[1]
 
@@ -136,10 +142,10 @@ def _if_else_pair(nodes: list[Node], first: int, second: int) -> tuple[int, int,
 def _is_exact_one(nodes: list[Node], k: int) -> bool:
     """Whether node k is sq(input) + c with a constant c > 0: its sign is 1 everywhere."""
     node = nodes[k]
-    if node.op != ca.OP_ADD:
+    if node.op != _ADD:
         return False
     for sq, c in (node.args, node.args[::-1]):
-        if nodes[sq].op == ca.OP_SQ and nodes[c].op == ca.OP_CONST and nodes[c].value > 0 and \
-                nodes[nodes[sq].args[0]].op == ca.OP_INPUT:
+        if nodes[sq].op == _SQ and nodes[c].op == _CONST and nodes[c].value > 0 and \
+                nodes[nodes[sq].args[0]].op == _INPUT:
             return True
     return False
