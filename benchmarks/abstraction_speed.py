@@ -60,7 +60,7 @@ def timed_builds(model: Model, method: str,
     with native.disabled(kind == "numpy"):
         for _ in range(REPEATS):
             t0, c0 = time.perf_counter(), time.process_time()
-            abst = certq.abstract(model, cells=CELLS, input_values=VALUES, method=method)
+            abst = certq.abstract(model, cells=CELLS, input_values=VALUES, enclosure=method)
             wall.append(time.perf_counter() - t0)
             cpu.append(time.process_time() - c0)
     return abst, wall, cpu
@@ -71,7 +71,7 @@ def first_build(model: Model, method: str) -> float:
     compiling the tapes costs once per machine (later builds load them from the cache)."""
     with tempfile.TemporaryDirectory() as cache:
         code = (f"import certq; certq.abstract(certq.load_model({model.name!r}), "
-                f"cells={CELLS!r}, input_values={VALUES!r}, method={method!r})")
+                f"cells={CELLS!r}, input_values={VALUES!r}, enclosure={method!r})")
         env = dict(os.environ, CERTQ_CACHE=cache, CERTQ_NATIVE="1")
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-c", code], check=True, env=env)

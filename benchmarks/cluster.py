@@ -6,7 +6,7 @@
 * the build: ``abstract(..., backend="numpy")`` and ``abstract(..., backend="dask")`` on a local
   cluster of two single-threaded worker processes, started once beforehand (its start-up is
   reported apart);
-* value iteration: ``solve(abst, gamma, iterations=SWEEPS)`` with ``method="vi"`` in memory and
+* value iteration: ``solve(abst, gamma, iterations=SWEEPS)`` with ``solver="vi"`` in memory and
   with ``backend="dask"`` on the same cluster (blocks shipped to the workers included).
 
 Both results are compared table for table. Run from the repository root (replaces the "Dask
@@ -61,7 +61,7 @@ def section(repeats: int) -> str:
         abst = builds["numpy"][1]
         same_build = all(np.array_equal(getattr(abst, k), getattr(builds["dask"][1], k))
                          for k in TABLES)
-        solve = {"numpy": dict(method="vi"), "dask": dict(backend="dask", client=client)}
+        solve = {"numpy": dict(solver="vi"), "dask": dict(backend="dask", client=client)}
         solves = {name: best_of(repeats, lambda kw=kw: certq.solve(
             abst, GAMMA, iterations=SWEEPS, **kw)) for name, kw in solve.items()}
     a, b = solves["numpy"][1], solves["dask"][1]

@@ -3,7 +3,7 @@
 The abstraction is ``mountain_car_gym`` on 300 x 300 cells with the input values -1, 0, 1
 (``jacobian``, 270,000 pairs). One update is one pair's two table entries. Each batch size runs
 ``learn`` (gamma 0.5, alpha 0.4, exploration 0.4, episodes of at most 500 steps) ``--repeats``
-times with the compiled step (certq/learn_kernel.c) and as many with the numpy step
+times with the compiled step (certq/native/learn_kernel.c) and as many with the numpy step
 (``CERTQ_NATIVE=0``), alternately, in this process; both must return the same tables bit for
 bit. The figure is the least time, by CPU time of this single-threaded process (the machine is
 shared) and by wall time. ``Backup.targets`` alone, on batches of random live pairs, is timed
@@ -127,7 +127,7 @@ OMP_NUM_THREADS=1 PYTHONPATH=. python benchmarks/learn_speed.py
 ({abst.n_pairs:,} pairs, {abst.n_transitions:,} transitions), gamma {GAMMA}, alpha 0.4,
 exploration 0.4, episodes of at most 500 steps. One update is one pair's two table entries.
 Minimum of {args.repeats} runs per row and step, whole `learn` calls (set-up and the final
-residual sweep included), the compiled step (`certq/learn_kernel.c`) and the numpy step
+residual sweep included), the compiled step (`certq/native/learn_kernel.c`) and the numpy step
 (`CERTQ_NATIVE=0`) run alternately in one process; their tables are equal bit for bit. The last
 column times `Backup.targets` alone on batches of random live pairs: it is about half of a
 numpy step, which therefore stays below that rate. Python {platform.python_version()}, numpy

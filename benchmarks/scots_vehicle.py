@@ -42,7 +42,7 @@ import json, time, certq
 from certq.models.scots_vehicle import CELLS, INPUT_VALUES
 t0, c0 = time.perf_counter(), time.process_time()
 model = certq.load_model("scots_vehicle")
-abst = certq.abstract(model, cells=CELLS, input_values=INPUT_VALUES, method={method!r})
+abst = certq.abstract(model, cells=CELLS, input_values=INPUT_VALUES, enclosure={method!r})
 t1, c1 = time.perf_counter(), time.process_time()
 certq.solve(abst, {gamma})
 t2, c2 = time.perf_counter(), time.process_time()
@@ -61,7 +61,7 @@ def in_process(model: certq.Model, method: str, repeats: int) -> dict:
     builds, solves = [], []
     for _ in range(repeats):
         b, abst = cpu(lambda: certq.abstract(model, cells=CELLS, input_values=INPUT_VALUES,
-                                             method=method))
+                                             enclosure=method))
         s, sol = cpu(lambda: certq.solve(abst, GAMMA))
         builds.append(b)
         solves.append(s)
@@ -88,7 +88,7 @@ def section(rows: list[dict], fresh_runs: list[list[float]], repeats: int) -> st
              "| SCOTS-kept transitions | winning cells |", "|---|---:|---:|---:|---:|---:|---:|"]
     table += [f"| {r['method']} | {r['build']:.2f} | {r['solve']:.2f} | {r['total']:.2f} | "
               f"{r['transitions']:,} | {r['kept']:,} | {r['winning']:,} |" for r in rows]
-    table.append(f"| SCOTS v0.2 (ANCHORS.md) | {SCOTS['build']:.2f} | {SCOTS['solve']:.2f} | "
+    table.append(f"| SCOTS v0.2 (recorded) | {SCOTS['build']:.2f} | {SCOTS['solve']:.2f} | "
                  f"{SCOTS['build'] + SCOTS['solve']:.2f} | | {SCOTS['kept']:,} | "
                  f"{SCOTS['winning']:,} |")
     walls = [f[0] + f[2] for f in fresh_runs]

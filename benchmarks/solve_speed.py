@@ -2,12 +2,12 @@
 
 Every figure is the least CPU time of this single-threaded process over repeats (the machine is
 shared: CPU time, not wall time). The games run with the compiled kernels of
-``certq/solve_kernel.c`` and, as the baseline in the same process, with the numpy path
+``certq/native/solve_kernel.c`` and, as the baseline in the same process, with the numpy path
 (``CERTQ_NATIVE=0``); the two must return identical solutions.
 
 * ``mountain_car_gym`` on 300 x 300 cells with the input values -1, 0, 1 (``jacobian``):
   ``solve(abst, gamma, tol=1e-9)`` (the automatic choice: the games, constant cost), the same
-  by numpy, plain value iteration to the same tolerance (``method="vi"``), and one
+  by numpy, plain value iteration to the same tolerance (``solver="vi"``), and one
   ``Backup.sweep`` of both tables: transitions per second counts each table's stored
   transitions (pseudo-successors included), so one sweep is 2 x ``n_transitions``.
 * SCOTS's vehicle (``certq.models.scots_vehicle``: 91,035 cells x 49 input values,
@@ -45,7 +45,7 @@ GAMMAS = (0.95, 0.99)
 VEHICLE_GAMMA = 0.99
 TOL = 1e-9
 TARGET_SECONDS, TARGET_RATE = 1.0, 5e7
-VEHICLE_TARGET, SCOTS_SOLVE = 0.7, 0.15  # CPU s of the solve; SCOTS's, ANCHORS.md
+VEHICLE_TARGET, SCOTS_SOLVE = 0.7, 0.15  # CPU s of the solve; SCOTS's, recorded
 
 
 def least_cpu(repeats: int, run: Callable[[], object]) -> tuple[float, object]:
@@ -83,7 +83,7 @@ def gym_lines(repeats: int, vi_repeats: int) -> list[str]:
     rows = []
     for gamma in GAMMAS:
         t_auto, t_numpy, auto = game_both_ways(abst, gamma, repeats, repeats)
-        t_vi, vi = least_cpu(vi_repeats, partial(solve, abst, gamma, method="vi", tol=TOL))
+        t_vi, vi = least_cpu(vi_repeats, partial(solve, abst, gamma, solver="vi", tol=TOL))
         gap = max(np.abs(auto.q_low - vi.q_low).max(), np.abs(auto.q_high - vi.q_high).max())
         rows.append(f"| {gamma} | {auto.solver} | {t_auto:.3f} | {t_numpy:.3f} | "
                     f"{max(auto.residual_low, auto.residual_high):.1e} | {t_vi:.2f} | "
@@ -124,7 +124,7 @@ def vehicle_lines(repeats: int, numpy_repeats: int) -> list[str]:
     model = load_model("scots_vehicle")
     c0 = time.process_time()
     abst = certq.abstract(model, cells=VEHICLE_CELLS, input_values=VEHICLE_INPUTS,
-                          method="interval")
+                          enclosure="interval")
     t_build = time.process_time() - c0
     t_fast, t_numpy, sol = game_both_ways(abst, VEHICLE_GAMMA, repeats, numpy_repeats)
     winning = int(np.sum(sol.history["steps_low"] >= 0))
@@ -138,9 +138,9 @@ def vehicle_lines(repeats: int, numpy_repeats: int) -> list[str]:
         "",
         "| path | solve CPU s |",
         "|---|---:|",
-        f"| compiled (`certq/solve_kernel.c`) | {t_fast:.3f} |",
+        f"| compiled (`certq/native/solve_kernel.c`) | {t_fast:.3f} |",
         f"| numpy (`CERTQ_NATIVE=0`), the baseline | {t_numpy:.2f} |",
-        f"| SCOTS v0.2 (ANCHORS.md) | {SCOTS_SOLVE:.2f} |",
+        f"| SCOTS v0.2 (recorded) | {SCOTS_SOLVE:.2f} |",
         "",
         f"Both paths return identical solutions (tables, residuals, steps). Target: at most "
         f"{VEHICLE_TARGET:g} s CPU for the solve, {met}; {t_numpy / t_fast:.1f} times faster "

@@ -28,13 +28,15 @@ VALUES = [[-1.0], [0.0], [1.0]]
 SAMPLES_PER_CELL = 64
 PAPER_CONSTANTS = (1.0025, 0.001)
 ACCEPT_RATIO = 1.25
-ANCHORS = {40: (24.9, 4.29, 3.58), 160: (26.8, 4.31, 3.65)}  # ANCHORS.md: ball, Jacobian, samples
+# Reference figures for the paper car, 3 input values: paper ball, per-dimension Jacobian,
+# distinct cells hit by 64 samples per cell (cells only; the last is a floor for any sound method).
+REFERENCE = {40: (24.9, 4.29, 3.58), 160: (26.8, 4.31, 3.65)}
 COLUMNS = certq.METHODS + ("paper constants",)
 
 
 def mean_successors(abst: Abstraction) -> tuple[float, float]:
     """Stored successors per non-terminal pair: all of them, and the cells only (without the
-    OUTSIDE and GOAL pseudo-successors, the convention of ANCHORS.md)."""
+    OUTSIDE and GOAL pseudo-successors, as the reference figures count)."""
     live = ~np.repeat(abst.terminal, abst.n_inputs)
     pair = np.repeat(np.arange(abst.n_pairs), np.diff(abst.indptr))
     cells = np.bincount(pair[abst.indices < abst.n_cells], minlength=abst.n_pairs)
@@ -76,8 +78,8 @@ def measure(model: Model, cells: int, rng: np.random.Generator) -> dict:
     """One row of the table: every column, the sampled lower bound and the paper misses."""
     row: dict = {}
     for method in COLUMNS:
-        kw = {"method": "lipschitz", "lipschitz": PAPER_CONSTANTS} \
-            if method == "paper constants" else {"method": method}
+        kw = {"enclosure": "lipschitz", "lipschitz": PAPER_CONSTANTS} \
+            if method == "paper constants" else {"enclosure": method}
         abst = certq.abstract(model, cells=(cells, cells), input_values=VALUES, **kw)
         row[method], row[method, "cells"] = mean_successors(abst)
         row[method, "outside"] = int(np.sum(~abst.enabled & ~abst.terminal[:, None]))
@@ -107,11 +109,11 @@ def markdown_table(rows: dict[int, dict]) -> str:
     return "\n".join(lines)
 
 
-def anchors_table(rows: dict[int, dict]) -> str:
-    """ANCHORS.md's figures against certq's, both counting cells only."""
-    lines = ["| cells | paper ball: ANCHORS / certq | per-dimension Jacobian: ANCHORS / certq "
-             "| samples: ANCHORS / certq |", "|---|---:|---:|---:|"]
-    for cells, (ball, jac, samples) in ANCHORS.items():
+def reference_table(rows: dict[int, dict]) -> str:
+    """The reference figures against certq's, both counting cells only."""
+    lines = ["| cells | paper ball: reference / certq | per-dimension Jacobian: reference / certq "
+             "| samples: reference / certq |", "|---|---:|---:|---:|"]
+    for cells, (ball, jac, samples) in REFERENCE.items():
         r = rows[cells]
         lines.append(f"| {cells} x {cells} | {ball} / {r['paper constants', 'cells']:.2f} | "
                      f"{jac} / {r['jacobian', 'cells']:.2f} | "
@@ -140,19 +142,20 @@ sampled transitions that ball leaves out, and the pairs they belong to.
 
 {paper}
 
-Constants certq bounds for `method="lipschitz"`: L_fx = {paper_lfx:.4f}, L_fu = {paper_lfu:.4f}.
+Constants certq bounds for `enclosure="lipschitz"`: L_fx = {paper_lfx:.4f}, L_fu = {paper_lfu:.4f}.
 
 ## Gymnasium mountain car (clipped, inelastic left wall)
 
 {gym}
 
-Constants certq bounds for `method="lipschitz"`: L_fx = {gym_lfx:.4f}, L_fu = {gym_lfu:.4f}.
+Constants certq bounds for `enclosure="lipschitz"`: L_fx = {gym_lfx:.4f}, L_fu = {gym_lfu:.4f}.
 
-## Against ANCHORS.md
+## Against the reference figures
 
-ANCHORS.md counts cells only, without pseudo-successors; certq's figures below do the same.
+The reference figures count cells only, without pseudo-successors; certq's figures below do
+the same.
 
-{anchors}
+{reference}
 
 The anchor's per-dimension figures (4.29, 4.31) are reproduced exactly by radii built from
 sup |df_i/dx_j| over the whole state box. certq bounds the Jacobian cell by cell, so the cos
@@ -206,8 +209,8 @@ def main() -> None:
             verdict = "ok" if r["ratio"] <= ACCEPT_RATIO else "OVER"
             print(f"  {cells} x {cells}: jacobian / lower bound = {r['ratio']:.3f} ({verdict})")
     paper = tables["mountain_car"]
-    print("\nAgainst ANCHORS.md:")
-    print(anchors_table(paper))
+    print("\nAgainst the reference figures:")
+    print(reference_table(paper))
     big = paper[GRIDS[-1]]
     lfx = constants["mountain_car"][0]
     aspect = (1.8 / GRIDS[-1]) / (0.14 / GRIDS[-1])
@@ -215,7 +218,7 @@ def main() -> None:
         command="OMP_NUM_THREADS=1 PYTHONPATH=. python benchmarks/tightness.py",
         seconds=time.perf_counter() - t0, per_cell=SAMPLES_PER_CELL, accept=ACCEPT_RATIO,
         paper=markdown_table(paper), gym=markdown_table(tables["mountain_car_gym"]),
-        anchors=anchors_table(paper), paper_lfx=lfx, paper_lfu=constants["mountain_car"][1],
+        reference=reference_table(paper), paper_lfx=lfx, paper_lfu=constants["mountain_car"][1],
         gym_lfx=constants["mountain_car_gym"][0], gym_lfu=constants["mountain_car_gym"][1],
         paper_misses=sum(r["misses"][0] for r in paper.values()), aspect=aspect,
         big=GRIDS[-1], ball_cells=lfx * aspect + 1, sound_ball=big["lipschitz"],

@@ -51,7 +51,7 @@ def main() -> None:
         for nv in args.inputs:
             for n in args.cells:
                 abst = certq.abstract(model, cells=(n, n), input_values=values(nv),
-                                      method=method, lipschitz=constants)
+                                      enclosure=method, lipschitz=constants)
                 exact = certq.solve(abst, GAMMA)
                 g_max, g_mean, at_goal = gaps(exact)
                 learned = "-"

@@ -33,7 +33,7 @@ def main() -> None:
     for method in ("jacobian", "lipschitz"):
         for n in args.cells:
             sol = certq.solve(certq.abstract(model, cells=(n, n), input_values=THREE,
-                                             method=method), args.gamma)
+                                             enclosure=method), args.gamma)
             differ = policy(sol.q_low, sol.q_high, "low") != policy(sol.q_low, sol.q_high, "high")
             certified = sol.v_low > never * (1 - 1e-9)
             rho = differ.sum() / n ** 2

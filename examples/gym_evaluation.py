@@ -5,7 +5,7 @@ abstraction, input values -1, 0, 1, solved exactly (``certq.solve``, gamma 0.99)
 "low" and "certified", at each grid of ``--grids``. Baseline: Algorithm 2
 (``certq.learn_uniform``, alpha 0.4, exploration 0.4, gamma 0.99, episodes of at most 200
 steps from uniformly drawn cells) at 40 x 40 and 300 x 300, and its limit, the exact fixed
-point of the same centre model (``certq.solve`` on ``method="centre"``). Default budgets:
+point of the same centre model (``certq.solve`` on ``enclosure="centre"``). Default budgets:
 200,000 episodes at 40 x 40 (converged to 0.02 of the fixed point), 1,000,000 at 300 x 300.
 Each controller runs ``--episodes`` episodes ``env.reset(seed=i)``, 200 steps at most, reading
 the env's float64 state ``env.unwrapped.state`` (the observation is its float32 rounding; the
@@ -31,7 +31,7 @@ import certq
 
 GAMMA, ALPHA, EXPLORATION = 0.99, 0.4, 0.4
 START_LO, START_HI = [-0.6, 0.0], [-0.4, 0.0]
-ANCHORS = "optimum ~97.7; best closed-form policy ~105.6; tabular Q-learning 114-148"
+REFERENCE = "optimum ~97.7; best closed-form policy ~105.6; tabular Q-learning 114-148"
 
 
 def episodes(controller: Callable[[np.ndarray], np.ndarray], n: int) -> tuple[np.ndarray,
@@ -94,14 +94,14 @@ def main() -> None:
                         "none (not sound)"))
         t0 = time.perf_counter()
         limit = certq.solve(certq.abstract(model, cells=(n, n), input_values=THREE,
-                                           method="centre"), GAMMA)
+                                           enclosure="centre"), GAMMA)
         rows.append(row(f"Algorithm 2's fixed point, {n} x {n}", "low", time.perf_counter() - t0,
                         limit.controller("low"), args.episodes, "none (not sound)"))
     write_table(args.out, "gym_mountain_car",
                 ["controller", "refinement", "build + solve / learn s", "success",
                  "mean length (all)", "mean length (successes)", "max length",
                  "certified worst case, start region"], rows)
-    log(f"anchors: {ANCHORS}")
+    log(f"reference figures: {REFERENCE}")
 
 
 if __name__ == "__main__":

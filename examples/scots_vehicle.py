@@ -7,7 +7,7 @@ gives the stored transitions (pseudo-successors included), the transitions of th
 would keep (every successor inside the box and off the obstacles), build and solve times, the
 winning domain (cells with a finite certified reach bound under the ``"low"`` controller, target
 cells included, as SCOTS counts them), the stored bytes per transition and the peak resident
-memory per transition (SCOTS's own measure). SCOTS's figures are in /work/shared/ANCHORS.md.
+memory per transition (SCOTS's own measure). SCOTS's recorded figures are in docs/benchmarks.md.
 
     OMP_NUM_THREADS=1 python examples/scots_vehicle.py [--cells-scale 1.0] [--out DIR]
 
@@ -36,7 +36,7 @@ SCOTS = {"transitions": 35_772_302, "build s": 2.21, "solve s": 0.15, "winning":
 
 def run(model: certq.Model, cells: tuple[int, ...], method: str) -> list:
     """One row of the table: abstract, solve, certify reach times."""
-    abst = certq.abstract(model, cells=cells, input_values=INPUT_VALUES, method=method)
+    abst = certq.abstract(model, cells=cells, input_values=INPUT_VALUES, enclosure=method)
     log(f"{method}: built {abst!r} in {abst.build_seconds:.2f} s")
     t0 = time.perf_counter()
     sol = certq.solve(abst, GAMMA)
@@ -63,7 +63,7 @@ def main() -> None:
     model = certq.load_model("scots_vehicle")
     cells = tuple(max(2, round(c * args.cells_scale)) for c in CELLS)
     rows = [run(model, cells, method) for method in args.methods]
-    rows.append(["SCOTS v0.2 (ANCHORS.md)", f"{np.prod(CELLS):,} x 49", "",
+    rows.append(["SCOTS v0.2 (recorded)", f"{np.prod(CELLS):,} x 49", "",
                  f"{SCOTS['transitions']:,}", f"{SCOTS['build s']:.2f}",
                  f"{SCOTS['solve s']:.2f}", f"{SCOTS['winning']:,}", "", "",
                  f"{SCOTS['bytes/transition']:.1f}"])

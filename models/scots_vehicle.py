@@ -29,7 +29,7 @@ import numpy as np
 from certq.model.model import Model
 
 if TYPE_CHECKING:
-    from certq.abstraction.build import Abstraction
+    from certq.abstraction import Abstraction
 
 CELLS = (51, 51, 35)
 STATE_BOUNDS = ([-0.1, -0.1, -3.5], [10.1, 10.1, 3.5])

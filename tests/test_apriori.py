@@ -228,6 +228,17 @@ def test_select_discretization_verify_builds_and_checks() -> None:
     assert plan.verified is not None and plan.verified <= 0.3
 
 
+def test_select_discretization_takes_enclosure_and_its_old_name() -> None:
+    """method= is the deprecated name of enclosure=: the same plan, with a warning."""
+    new = select_discretization(contraction(), 0.3, GAMMA, 10, enclosure="interval", verify=True)
+    with pytest.warns(DeprecationWarning, match="method= is deprecated"):
+        old = select_discretization(contraction(), 0.3, GAMMA, 10, method="interval", verify=True)
+    assert new == old
+    with pytest.raises(TypeError, match="enclosure= only"):
+        select_discretization(contraction(), 0.3, GAMMA, 10, enclosure="interval",
+                              method="interval")
+
+
 def test_select_discretization_refuses_what_no_grid_can_do() -> None:
     with pytest.raises(ValueError, match="goal"):
         select_discretization(certq.load_model("mountain_car"), 1.0, 0.9, 10)

@@ -241,3 +241,48 @@ def test_mountain_car_example(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "cert" / "reach.png").is_file()
     assert "100 episodes (seeds 0 to 99): success rate 100%" in result.stdout, result.stdout
+
+
+_LINK = re.compile(r"\]\(([^)\s]+)\)")
+
+
+def _slug(heading: str) -> str:
+    """The anchor a Markdown renderer gives a heading: lower case, punctuation dropped."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
+    return text.replace(" ", "-")
+
+
+def test_relative_links_resolve() -> None:
+    """Every relative link of README.md and docs/ names a file of the repository and, with a
+    #fragment, one of that file's headings: a newcomer following the docs never lands nowhere."""
+    broken = []
+    for path in DOC_FILES:
+        for target in _LINK.findall(path.read_text(encoding="utf-8")):
+            if re.match(r"[a-z]+:", target):
+                continue  # http:, https:, mailto:
+            file, _, fragment = target.partition("#")
+            dest = (path.parent / file).resolve() if file else path
+            if not dest.exists():
+                broken.append(f"{path.relative_to(ROOT)}: {target} (no such file)")
+            elif fragment and dest.suffix == ".md":
+                headings = {_slug(h) for h in re.findall(r"^#+\s+(.*)$", dest.read_text(
+                    encoding="utf-8"), re.M)}
+                if fragment not in headings:
+                    broken.append(f"{path.relative_to(ROOT)}: {target} (no such heading)")
+    assert not broken, "\n".join(broken)
+
+
+def test_nothing_points_outside_the_repository() -> None:
+    """The docs, code and examples cite only what a user has: no notes or paths of the
+    workplace the project was written in."""
+    tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
+                             check=False).stdout.split()
+    if not tracked:
+        pytest.skip("not a git checkout")
+    outside = re.compile(r"PAPER-NOTES|ANCHORS\.md|/work/shared|\.\./shared/")
+    hits = [f"{name}:{n}" for name in tracked
+            if name.endswith((".py", ".md", ".toml", ".c", ".h")) and name != "tests/test_docs.py"
+            for n, line in enumerate((ROOT / name).read_text(encoding="utf-8",
+                                                             errors="replace").splitlines(), 1)
+            if outside.search(line)]
+    assert not hits, f"references outside the repository: {', '.join(hits)}"

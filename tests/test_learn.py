@@ -13,7 +13,7 @@ import pytest
 
 import certq
 from certq import native
-from certq.abstraction.build import Abstraction
+from certq.abstraction import Abstraction
 from certq.solution.bellman import Backup
 from certq.model.catalog import load_model
 from certq.abstraction.grid import Grid, InputSet

@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from certq._checks import check_gamma, check_horizon, check_instance, check_real
+from certq._checks import check_gamma, check_horizon, check_instance, check_real, renamed
 from certq.abstraction import Grid, abstract
 from certq.certificate.apriori import eps_apriori, eps_corrected, value_lipschitz
 from certq.certificate.lipschitz import lipschitz_constants
@@ -77,7 +77,8 @@ class _Request:
 
 def select_discretization(model: Model, epsilon: float, gamma: float, horizon: int | None,
                           L_A: float = 0.0, *, input_values: object = None,
-                          method: str = "hybrid", verify: bool = False) -> Discretization:
+                          enclosure: str | None = None, verify: bool = False,
+                          method: str | None = None) -> Discretization:
     """The coarsest uniform grid whose corrected a-priori bound is at most ``epsilon``.
 
     The bound eps(eta, mu) is linear in the two half-widths, eps = A eta + B mu (plus a
@@ -85,12 +86,14 @@ def select_discretization(model: Model, epsilon: float, gamma: float, horizon: i
     and B mu = epsilon m / (n+m) (all of epsilon to eta with ``input_values``). Cell counts are
     rounded up, which only shrinks the cells.
 
-    ``verify=True`` builds the abstraction (``method``) and checks :func:`eps_corrected`, which
+    ``verify=True`` builds the abstraction (``enclosure``, default "hybrid"; ``method`` is its
+    deprecated name) and checks :func:`eps_corrected`, which
     needs none of eps_apriori's assumptions; while it exceeds ``epsilon``, every count grows by
     a quarter. Raises ValueError when no grid can meet epsilon: the model has terminal sets, the
     reward or dynamics is not Lipschitz, the horizon is unbounded with gamma L_fx >= 1, or the
     grid would exceed MAX_PAIRS pairs.
     """
+    enclosure = renamed(enclosure, method, "enclosure", "method", "hybrid")
     request = _request(model, epsilon, gamma, horizon, L_A, input_values)
     cells, inputs = _first_counts(request)
     while True:
@@ -100,7 +103,7 @@ def select_discretization(model: Model, epsilon: float, gamma: float, horizon: i
             continue
         if not verify:
             return plan
-        verified = _verified(request, plan, method)
+        verified = _verified(request, plan, enclosure)
         if verified is not None:
             return verified
         cells = np.ceil(cells * 1.25).astype(np.int64)
@@ -186,10 +189,10 @@ def _plan(request: _Request, cells: np.ndarray, inputs: np.ndarray | None) -> Di
                           horizon=request.horizon, lipschitz=request.lipschitz)
 
 
-def _verified(request: _Request, plan: Discretization, method: str) -> Discretization | None:
+def _verified(request: _Request, plan: Discretization, enclosure: str) -> Discretization | None:
     """``plan`` with eps_corrected of its built abstraction if that meets the target, None if
     a finer grid is needed; an error if the abstraction breaks the bound's conditions."""
-    abst = abstract(request.model, enclosure=method, **plan.abstract_kwargs())
+    abst = abstract(request.model, enclosure=enclosure, **plan.abstract_kwargs())
     got = eps_corrected(abst, request.gamma, request.horizon, lipschitz=request.lipschitz,
                         L_A=request.L_A)
     if got.epsilon <= request.epsilon:

@@ -159,7 +159,7 @@ class Model:
             name not a string.
         ValueError: an argument has a wrong value: a bound that is not finite or not
             ordered, a wrong length or shape, an expression with a free symbol, an
-            operation without an interval rule (:class:`certq.inclusion.evaluate.UnsupportedOperation`),
+            operation without an interval rule (:class:`certq.inclusion.UnsupportedOperation`),
             dt, substeps, outside_value or avoid_value not a number in range. Each message
             names the argument.
     """

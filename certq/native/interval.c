@@ -26,7 +26,7 @@ static inline double nclip(double x, double lo, double hi) { return nmin(nmax(x,
 static inline double nmin4(double a, double b, double c, double d) { return nmin(nmin(a, b), nmin(c, d)); }
 static inline double nmax4(double a, double b, double c, double d) { return nmax(nmax(a, b), nmax(c, d)); }
 
-/* up(x), down(x): one ulp of outward rounding, from certq/rounding.h */
+/* up(x), down(x): one ulp of outward rounding, from certq/native/rounding.h */
 
 static inline double spacing(double x) { return fabs(nextafter(x, copysign(INFINITY, x)) - x); }
 

@@ -16,6 +16,9 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from certq.solution import KINDS
+from certq.solvers import SOUND_SOLVERS
+
 RUN_FILE = "run.json"
 
 
@@ -92,9 +95,14 @@ def _run_spec(args: argparse.Namespace) -> dict:
     return spec
 
 
+# The run file's keys (kept as they are, for the files already written) and the keywords of
+# abstract() and certify() they feed: the file's eta and mu are cell widths.
+_GRID_KEYWORDS = {"cells": "cells", "eta": "widths", "inputs": "inputs", "mu": "input_widths",
+                  "input_values": "input_values"}
+
+
 def _grid_args(spec: dict) -> dict:
-    return {k: spec[k] for k in ("cells", "eta", "inputs", "mu", "input_values")
-            if spec[k] is not None}
+    return {word: spec[key] for key, word in _GRID_KEYWORDS.items() if spec[key] is not None}
 
 
 def _resolved(spec: dict, abst) -> dict:
@@ -123,7 +131,7 @@ def cmd_certify(args: argparse.Namespace) -> int:
     spec = _run_spec(args)
     model = _load(spec)
     out = Path(args.out or Path("certificates") / model.name)
-    cert = certify(model, gamma=spec["gamma"], method=spec["method"],
+    cert = certify(model, gamma=spec["gamma"], enclosure=spec["method"],
                    solver=spec["solver"], horizon=spec["horizon"],
                    progress=_progress(args.quiet), **_grid_args(spec))
     cert.save(out)
@@ -149,7 +157,7 @@ def _reload(directory: str, quiet: bool):
         raise UserError(f"{run} is damaged: {err}") from None
     model = _load(spec)
     bar = _progress(quiet)
-    abst = abstract(model, method=spec["method"], progress=bar("abstract") if bar else None,
+    abst = abstract(model, enclosure=spec["method"], progress=bar("abstract") if bar else None,
                     **_grid_args(spec))
     return model, abst, Solution.load(folder / "tables.npz", abst)
 
@@ -217,7 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "--input-values=-1;0;1 (write '=' when it starts with '-')")
     c.add_argument("--gamma", type=float, help="discount in (0, 1), default 0.99")
     c.add_argument("--method", help="over-approximation (default jacobian)")
-    c.add_argument("--solver", choices=["vi", "q-learning"], help="default vi")
+    c.add_argument("--solver", choices=SOUND_SOLVERS, help="default vi")
     c.add_argument("--horizon", type=int, help="finite horizon for the a-priori bounds")
     c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="model option, repeatable")
@@ -233,7 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("cert_dir")
     s.add_argument("--x0", type=float, nargs="+", required=True, help="initial state")
     s.add_argument("--steps", type=int, default=200)
-    s.add_argument("--kind", choices=["low", "high", "certified"], default="low")
+    s.add_argument("--kind", choices=KINDS, default="low")
     s.add_argument("--out", help="PNG path (default CERT_DIR/simulation_<kind>.png)")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_simulate)
@@ -241,7 +249,7 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("export", help="export the refined controller")
     e.add_argument("cert_dir")
     e.add_argument("--format", choices=["casadi", "c"], default="casadi")
-    e.add_argument("--kind", choices=["low", "high", "certified"], default="low")
+    e.add_argument("--kind", choices=KINDS, default="low")
     e.add_argument("--out", help="output folder (default CERT_DIR/export)")
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=cmd_export)
