@@ -16,6 +16,8 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from certq._checks import check_choice
+from certq.abstraction import METHODS
 from certq.solution import KINDS
 from certq.solvers import SOUND_SOLVERS
 
@@ -87,6 +89,7 @@ def _run_spec(args: argparse.Namespace) -> dict:
     }
     if spec["model"] is None:
         raise UserError("name a model (a bundled name or a path to a model file)")
+    check_choice(spec["method"], "method", METHODS)  # a config file's method: named as written
     if Path(spec["model"]).is_file():  # recorded absolute: simulate/export may run elsewhere
         spec["model"] = str(Path(spec["model"]).resolve())
     unknown = set(conf) - set(spec)
@@ -224,7 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="finite input set, points split by ';', coordinates by ',': "
                         "--input-values=-1;0;1 (write '=' when it starts with '-')")
     c.add_argument("--gamma", type=float, help="discount in (0, 1), default 0.99")
-    c.add_argument("--method", help="over-approximation (default jacobian)")
+    c.add_argument("--method", choices=METHODS, help="over-approximation (default jacobian)")
     c.add_argument("--solver", choices=SOUND_SOLVERS, help="default vi")
     c.add_argument("--horizon", type=int, help="finite horizon for the a-priori bounds")
     c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
