@@ -255,16 +255,16 @@ class _Placement:
 
 
 def solve(abst: Abstraction, gamma: float, *, tol: float, iterations: int | None,
-          init: float, max_iterations: int, method: str, progress: Progress | None,
+          init: float, max_iterations: int, solver: str, progress: Progress | None,
           client: distributed.Client | None) -> Solution:
     """``solve(abst, gamma, solver="vi", ...)`` over blocks of rows on the cluster.
 
-    Arguments are those of :func:`certq.solve`, already checked (``method`` is its solver).
+    Arguments are those of :func:`certq.solve`, already checked.
     The max_change of a table is the max of its blocks' (rounding up is monotone), so every
     decision and every number is the in-memory value iteration's.
     """
     check_client(client)
-    if method == "game":
+    if solver == "game":
         raise ValueError("backend='dask' runs value iteration; solver='game' needs "
                          "backend='numpy'")
     stop_tol, limit = (-math.inf, iterations) if iterations is not None else (tol,

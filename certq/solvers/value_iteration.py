@@ -66,7 +66,7 @@ def solve(abst: Abstraction, gamma: float, *, tol: float = 1e-9, iterations: int
     elsewhere = executor(backend, client)
     if elsewhere is not None:
         return elsewhere.solve(abst, gamma, tol=tol, iterations=iterations, init=init,
-                               max_iterations=max_iterations, method=solver, progress=progress,
+                               max_iterations=max_iterations, solver=solver, progress=progress,
                                client=client)
     return _solve_here(Backup(abst, gamma), solver, tol, iterations, init, max_iterations,
                        progress)
