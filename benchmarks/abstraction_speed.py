@@ -262,7 +262,7 @@ set and reward bounds equal the vectorised build's.
 
 {chr(10).join(naive)}
 
-Interval tapes compiled to C (`certq.compiled`, the default when a C compiler is present)
+Interval tapes compiled to C (`certq.inclusion.codegen`, the default when a C compiler is present)
 against the numpy evaluator (`CERTQ_NATIVE=0`), in the same process, same builds. "same
 relation" compares indptr, indices and both reward tables entry for entry; the two evaluators
 share every rule and differ only in the libm that computes cos (both results are widened by

@@ -1,4 +1,4 @@
-"""Tests of certq.catalog: bundled models by name, user models by file, and every refusal."""
+"""Tests of certq.model.catalog: bundled models by name, user models by file, and every refusal."""
 
 from __future__ import annotations
 

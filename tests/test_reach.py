@@ -1,4 +1,4 @@
-"""Tests of certq.reach: hand-checked steps, a reference fixed point, and closed-loop runs of the
+"""Tests of certq.certificate.reach: hand-checked steps, a reference fixed point, and closed-loop runs of the
 true models that must reach the goal within the certified number of steps."""
 
 from __future__ import annotations

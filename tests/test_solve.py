@@ -136,7 +136,7 @@ def test_game_steps_give_the_values(avoid_abst):
 
 @pytest.mark.parametrize("name", ["paper_abst", "goal_avoid_abst"])
 def test_worst_case_steps_are_the_low_controllers_reach_times(name, request):
-    """Cross-check with certq.reach, the worst-case layering on the closed loop of the "low"
+    """Cross-check with certq.certificate.reach, the worst-case layering on the closed loop of the "low"
     controller alone (one input per cell, not all of them): that controller attains the
     worst-case game's time in every cell."""
     from certq.certificate.reach import reach_steps

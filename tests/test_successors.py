@@ -1,4 +1,4 @@
-"""certq.successors: the compiled and numpy expansions write the same CSR entries, and whole
+"""certq.abstraction.successors: the compiled and numpy expansions write the same CSR entries, and whole
 abstractions built with compiled kernels equal those built without."""
 
 from __future__ import annotations
