@@ -286,3 +286,34 @@ def test_nothing_points_outside_the_repository() -> None:
                                                              errors="replace").splitlines(), 1)
             if outside.search(line)]
     assert not hits, f"references outside the repository: {', '.join(hits)}"
+
+
+def _resolves(reference: str) -> bool:
+    """Whether a dotted ``certq.`` name is a module, or an attribute of one, that exists."""
+    import importlib
+
+    parts = reference.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ModuleNotFoundError as err:
+            if err.name and not err.name.startswith("certq"):
+                return True  # an optional dependency is missing: the name cannot be checked
+            continue
+        try:
+            for attribute in parts[i:]:
+                obj = getattr(obj, attribute)
+        except AttributeError:
+            return False
+        return True
+    return False
+
+
+def test_module_references_resolve() -> None:
+    """Every ``certq.name.name`` the docs mention exists: after a module moves, the docs that
+    send a reader to it must move too."""
+    missing = sorted({f"{path.relative_to(ROOT)}: {ref}" for path in DOC_FILES
+                      for ref in re.findall(r"certq(?:\.[A-Za-z_]\w*)+",
+                                            path.read_text(encoding="utf-8"))
+                      if not _resolves(ref)})
+    assert not missing, "\n".join(missing)
