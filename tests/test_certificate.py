@@ -8,7 +8,6 @@ import math
 import time
 import warnings
 
-import casadi as ca
 import numpy as np
 import pytest
 
