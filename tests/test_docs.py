@@ -273,19 +273,23 @@ def test_relative_links_resolve() -> None:
 
 
 def test_nothing_points_outside_the_repository() -> None:
-    """The docs, code and examples cite only what a user has: no notes or paths of the
-    workplace the project was written in."""
+    """The docs, code and examples cite only what a user has: every Markdown file they name is
+    one of the repository's, and no path leads into the home or work folder of a machine."""
     tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
                              check=False).stdout.split()
     if not tracked:
         pytest.skip("not a git checkout")
-    outside = re.compile(r"PAPER-NOTES|ANCHORS\.md|/work/shared|\.\./shared/")
-    hits = [f"{name}:{n}" for name in tracked
-            if name.endswith((".py", ".md", ".toml", ".c", ".h")) and name != "tests/test_docs.py"
+    written = {"scots_vehicle.md"}  # the tables examples/scots_vehicle.py writes under --out
+    ours = {Path(name).name for name in tracked} | written
+    markdown = re.compile(r"[\w.-]+\.md\b")
+    machine_path = re.compile(r"(?<![\w.~/])/(?:work|home|root|Users)/")
+    hits = [f"{name}:{n}: {line.strip()}" for name in tracked
+            if name.endswith((".py", ".md", ".toml", ".c", ".h", ".txt"))
             for n, line in enumerate((ROOT / name).read_text(encoding="utf-8",
                                                              errors="replace").splitlines(), 1)
-            if outside.search(line)]
-    assert not hits, f"references outside the repository: {', '.join(hits)}"
+            if machine_path.search(line)
+            or any(Path(m).name not in ours for m in markdown.findall(line))]
+    assert not hits, "references outside the repository:\n" + "\n".join(hits)
 
 
 def _resolves(reference: str) -> bool:
