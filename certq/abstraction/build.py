@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Iterator
 
 import numpy as np
@@ -140,16 +140,16 @@ def _builder(model: Model, grid: Grid, inp: InputSet, enclosure: str,
     """The builder of the enclosure, and what the abstraction records of it: for the balls the
     largest half-widths eta and mu (the paper's) and for "lipschitz" the constants used."""
     info: dict = {}
-    ball = None
+    builder = Builder(model, grid, inp, enclosure, None)
     if enclosure in ("lipschitz", "local-lipschitz"):
         info["eta"] = float(max(np.max(h) for h in grid.half_widths))
         info["mu"] = float(np.max(inp.half_widths)) if inp.half_widths.size else 0.0
     if enclosure == "lipschitz":
-        slabs = Builder(model, grid, inp, enclosure, None).slabs(0, grid.shape[0])
-        consts = lipschitz if lipschitz is not None else ball_constants(model, inp, slabs)
+        consts = lipschitz if lipschitz is not None else \
+            ball_constants(model, inp, builder.slabs(0, grid.shape[0]))
         info["lipschitz"] = (float(consts[0]), float(consts[1]))
-        ball = (*info["lipschitz"], info["eta"], info["mu"])
-    return Builder(model, grid, inp, enclosure, ball), info
+        builder = replace(builder, ball=(*info["lipschitz"], info["eta"], info["mu"]))
+    return builder, info
 
 
 def _run(builder: Builder, terminal: np.ndarray, memory_limit: int | None,

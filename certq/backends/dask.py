@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import math
 import pickle
-import warnings
 from collections import deque
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -110,8 +109,8 @@ def _build_chunk(job: _Portable, start: int, stop: int, terminal: np.ndarray) ->
 
 def build(builder: Builder, terminal: np.ndarray, limit: int,
           client: distributed.Client | None, progress: Progress | None) -> Piece:
-    """The relation and reward bounds of every row, built in chunks on the cluster."""
-    check_client(client)
+    """The relation and reward bounds of every row, built in chunks on the cluster
+    (``client`` already checked by :func:`check_client`, through ``certq.abstract``)."""
     rows, per_slab, row_cells = builder.grid.shape[0], builder.rows_per_slab, builder.row_cells
     n_in = builder.inputs.size
     g_low, g_high = np.empty((builder.grid.size, n_in)), np.empty((builder.grid.size, n_in))
@@ -259,11 +258,11 @@ def solve(abst: Abstraction, gamma: float, *, tol: float, iterations: int | None
           client: distributed.Client | None) -> Solution:
     """``solve(abst, gamma, solver="vi", ...)`` over blocks of rows on the cluster.
 
-    Arguments are those of :func:`certq.solve`, already checked.
+    Arguments are those of :func:`certq.solve`, already checked (``client`` by
+    :func:`check_client`); :func:`certq.solve` warns when ``max_iterations`` stops it short.
     The max_change of a table is the max of its blocks' (rounding up is monotone), so every
     decision and every number is the in-memory value iteration's.
     """
-    check_client(client)
     if solver == "game":
         raise ValueError("backend='dask' runs value iteration; solver='game' needs "
                          "backend='numpy'")
@@ -276,13 +275,7 @@ def solve(abst: Abstraction, gamma: float, *, tol: float, iterations: int | None
     k = len(changes) - 1
     if progress is not None:
         progress(k, k)
-    sol = _solution(abst, gamma, tables, changes, init)
-    if iterations is None and max(sol.residual_low, sol.residual_high) > tol:
-        warnings.warn(f"value iteration stopped at max_iterations={max_iterations} with "
-                      f"residuals {sol.residual_low:.3g} (low) and {sol.residual_high:.3g} "
-                      f"(high), above tol={tol:g}; use sound_low / sound_high, or raise "
-                      f"max_iterations", RuntimeWarning, stacklevel=3)
-    return sol
+    return _solution(abst, gamma, tables, changes, init)
 
 
 def _place_blocks(abst: Abstraction, gamma: float, cl: distributed.Client

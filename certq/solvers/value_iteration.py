@@ -65,17 +65,26 @@ def solve(abst: Abstraction, gamma: float, *, tol: float = 1e-9, iterations: int
     check_choice(solver, "solver", SOLVERS)
     elsewhere = executor(backend, client)
     if elsewhere is not None:
-        return elsewhere.solve(abst, gamma, tol=tol, iterations=iterations, init=init,
-                               max_iterations=max_iterations, solver=solver, progress=progress,
-                               client=client)
-    return _solve_here(Backup(abst, gamma), solver, tol, iterations, init, max_iterations,
-                       progress)
+        sol = elsewhere.solve(abst, gamma, tol=tol, iterations=iterations, init=init,
+                              max_iterations=max_iterations, solver=solver, progress=progress,
+                              client=client)
+    else:
+        sol = _solve_here(Backup(abst, gamma), solver, tol, iterations, init, max_iterations,
+                          progress)
+    if iterations is None and sol.solver == "vi" and \
+            max(sol.residual_low, sol.residual_high) > tol:
+        warnings.warn(f"value iteration stopped at max_iterations={max_iterations} with "
+                      f"residuals {sol.residual_low:.3g} (low) and {sol.residual_high:.3g} "
+                      f"(high), above tol={tol:g}; use sound_low / sound_high, or raise "
+                      f"max_iterations", RuntimeWarning, stacklevel=2)
+    return sol
 
 
 def _solve_here(backup: Backup, solver: str, tol: float, iterations: int | None, init: float,
                 max_iterations: int, progress: Progress | None) -> Solution:
     """:func:`solve` in this process, its arguments checked: the games where they apply and
-    are asked for, else value iteration to ``tol`` or for exactly ``iterations`` sweeps."""
+    are asked for, else value iteration to ``tol`` or for exactly ``iterations`` sweeps
+    (:func:`solve` warns, for every backend, when ``max_iterations`` stopped it short)."""
     if solver == "game" and iterations is not None:
         raise ValueError("solver='game' computes the fixed point; iterations= needs solver='vi' "
                          "or 'auto'")
@@ -87,13 +96,7 @@ def _solve_here(backup: Backup, solver: str, tol: float, iterations: int | None,
             raise ValueError(f"solver='game' does not apply: {reason}")
     if iterations is not None:
         return _value_iteration(backup, init, -math.inf, iterations, progress)
-    sol = _value_iteration(backup, init, tol, max_iterations, progress)
-    if max(sol.residual_low, sol.residual_high) > tol:
-        warnings.warn(f"value iteration stopped at max_iterations={max_iterations} with "
-                      f"residuals {sol.residual_low:.3g} (low) and {sol.residual_high:.3g} "
-                      f"(high), above tol={tol:g}; use sound_low / sound_high, or raise "
-                      f"max_iterations", RuntimeWarning, stacklevel=3)
-    return sol
+    return _value_iteration(backup, init, tol, max_iterations, progress)
 
 
 def _value_iteration(backup: Backup, init: float, tol: float, limit: int,
