@@ -38,12 +38,12 @@ def check_count(value: object, name: str, least: int = 0) -> int:
     return int(value)
 
 
-def check_horizon(horizon: object, least: int = 0) -> int | None:
-    """None (the fixed point) or a number of Bellman sweeps >= ``least``."""
+def check_horizon(horizon: object) -> int | None:
+    """None (the fixed point) or a number of Bellman sweeps >= 0."""
     if horizon is None:
         return None
-    if isinstance(horizon, bool) or not isinstance(horizon, numbers.Integral) or horizon < least:
-        raise ValueError(f"horizon must be an integer >= {least} or None, got {horizon!r}")
+    if isinstance(horizon, bool) or not isinstance(horizon, numbers.Integral) or horizon < 0:
+        raise ValueError(f"horizon must be an integer >= 0 or None, got {horizon!r}")
     return int(horizon)
 
 

@@ -21,17 +21,17 @@ from __future__ import annotations
 import ctypes
 from functools import lru_cache
 
+import casadi as ca
 import numpy as np
 
 from certq import native
 from certq.inclusion.interval import BIG_ANGLE, HALF_PI_HI, LIBM_ULPS, MAX, PI_HI, SLACK
-from certq.inclusion.ops import OPERATIONS, code
+from certq.inclusion.ops import OPERATIONS
 from certq.inclusion.tape import Tape
 from certq.inclusion.values import NO, Value, output_value
 
 MIN_POINTS = 1 << 12  # below this many boxes, numpy's per-call overhead is small anyway
 _HISTORY = 4  # recent calls whose stored arrays a kernel keeps for reuse
-_INPUT = code("input")
 _ZERO_OPERAND = ("0.0", "0.0", "0", "0")  # the C operand of a constant 0 without flags
 
 
@@ -118,7 +118,7 @@ class _Kernel:
         inputs, come first, so every operand is computed before it is read."""
         tape, masks = self.tape, self.masks
         computed = [k for k, node in enumerate(tape.nodes)
-                    if tape.live[k] and k not in self.constants and node.op != _INPUT]
+                    if tape.live[k] and k not in self.constants and node.op != ca.OP_INPUT]
         cones = tape.masks([1 << i for i in range(tape.n_inputs)])  # the inputs of each node
         keys = sorted({(masks[k], cones[k]) for k in computed},
                       key=lambda mc: (bin(mc[0]).count("1"), mc[0], bin(mc[1]).count("1"), mc[1]))
@@ -137,7 +137,7 @@ class _Kernel:
         # Buffers: one per scalar input, then one per stored computed node.
         self.buffer = {}
         for k, node in enumerate(tape.nodes):
-            if node.op == _INPUT and tape.live[k]:
+            if node.op == ca.OP_INPUT and tape.live[k]:
                 self.buffer[k] = node.input
         self.stored = [k for k in computed if k in stored]
         for b, k in enumerate(self.stored):
@@ -157,8 +157,8 @@ class _Kernel:
         if self.stage_of.get(a) == stage:
             return f"l{a}", f"h{a}", f"j{a}", f"u{a}"
         b, idx = self.buffer[a], self._index(self.masks[a])
-        j = f"J[{b}][{idx}]" if node.op != _INPUT and self.may_j[a] else "0"
-        u = f"U[{b}][{idx}]" if node.op != _INPUT and self.may_u[a] else "0"
+        j = f"J[{b}][{idx}]" if node.op != ca.OP_INPUT and self.may_j[a] else "0"
+        u = f"U[{b}][{idx}]" if node.op != ca.OP_INPUT and self.may_u[a] else "0"
         return f"L[{b}][{idx}]", f"H[{b}][{idx}]", j, u
 
     def _node(self, k: int, stage: int) -> list[str]:
@@ -272,7 +272,7 @@ class _Kernel:
         for k in tape.outputs:
             if k in self.constants:
                 out.append(output_value(self.constants[k]))
-            elif tape.nodes[k].op == _INPUT:
+            elif tape.nodes[k].op == ca.OP_INPUT:
                 lo, hi = args[tape.nodes[k].input]
                 out.append(output_value((lo, hi, NO, NO)))
             else:

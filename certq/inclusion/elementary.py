@@ -133,12 +133,10 @@ def cosh(a: Pair) -> Pair:
     return _even_min_at_zero(np.cosh, a, 1.0)
 
 
-
 def hypot(a: Pair, b: Pair) -> Pair:
     x, y = fabs(a), fabs(b)
     with np.errstate(over="ignore"):
         return np.maximum(down_libm(np.hypot(x[0], y[0])), 0.0), up_libm(np.hypot(x[1], y[1]))
-
 
 
 # ------------------------------------------------------------------------------ powers

@@ -19,11 +19,10 @@ import numpy as np
 
 from certq.inclusion.codegen import CompiledTape
 from certq.inclusion.interval import Flags, Pair, nonzero, zero
-from certq.inclusion.ops import OPERATIONS, STRUCTURAL_OPS, SUPPORTED_OPS, code, op_name
+from certq.inclusion.ops import OPERATIONS, STRUCTURAL_OPS, SUPPORTED_OPS, op_name
 from certq.inclusion.tape import Node, Tape
 from certq.inclusion.values import NO, Value, output_value
 
-_CONST, _INPUT = code("const"), code("input")
 _ZERO: Value = (0.0, 0.0, NO, NO)  # the untaken branch of if_else_zero
 
 
@@ -129,7 +128,7 @@ class IntervalFunction:
         for k, node in enumerate(tape.nodes):
             if not tape.live[k] or k in values:
                 continue
-            if node.op == _INPUT:
+            if node.op == ca.OP_INPUT:
                 values[k] = (*args[node.input], NO, NO)
                 continue
             values[k] = _apply(node, [values[a] for a in node.args])
@@ -141,7 +140,7 @@ class IntervalFunction:
 
 def _apply(node: Node, operands: list[Value]) -> Value:
     """One node's rule on its operands' values (not for inputs)."""
-    if node.op == _CONST:
+    if node.op == ca.OP_CONST:
         c = np.float64(node.value)
         return c, c, NO, NO
     op = OPERATIONS[node.op]

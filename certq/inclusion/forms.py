@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from certq.inclusion.ops import JUMP_OPS, OPERATIONS, PARTIAL_OPS, code
-
-_CONST, _INPUT, _OUTPUT, _ASSIGN = code("const"), code("input"), code("output"), code("assign")
+from certq.inclusion.ops import JUMP_OPS, OPERATIONS, PARTIAL_OPS
 
 
 def tape_ops(expr: ca.SX, symbols: ca.SX) -> frozenset[int]:
@@ -51,14 +49,14 @@ def differentiable_form(expr: ca.SX, symbols: ca.SX) -> ca.SX:
     for k in range(fn.n_instructions()):
         op = fn.instruction_id(k)
         ins, outs = fn.instruction_input(k), fn.instruction_output(k)
-        if op == _CONST:
+        if op == ca.OP_CONST:
             c = fn.instruction_constant(k)
             work[outs[0]] = ca.SX(c) if c == 0 else c * one
-        elif op == _INPUT:
+        elif op == ca.OP_INPUT:
             work[outs[0]] = symbols[ins[1]]
-        elif op == _OUTPUT:
+        elif op == ca.OP_OUTPUT:
             out[outs[1]] = work[ins[0]]
-        elif op == _ASSIGN:
+        elif op == ca.OP_ASSIGN:
             work[outs[0]] = work[ins[0]]
         else:
             work[outs[0]] = OPERATIONS[op].rebuild(*[work[i] for i in ins])

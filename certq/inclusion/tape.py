@@ -21,11 +21,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from certq.inclusion.ops import SELECT, code
-
-_CONST, _INPUT, _OUTPUT, _ASSIGN = code("const"), code("input"), code("output"), code("assign")
-_ADD, _SQ, _SIGN, _NOT = code("add"), code("sq"), code("sign"), code("not")
-_IF_ELSE_ZERO = code("if_else_zero")
+from certq.inclusion.ops import SELECT
 
 
 @dataclass(frozen=True)
@@ -53,15 +49,15 @@ class Tape:
         for k in range(fn.n_instructions()):
             op = fn.instruction_id(k)
             ins, outs = fn.instruction_input(k), fn.instruction_output(k)
-            if op == _OUTPUT:
+            if op == ca.OP_OUTPUT:
                 outputs[outs[1]] = writer[ins[0]]
                 continue
-            if op == _ASSIGN:
+            if op == ca.OP_ASSIGN:
                 writer[outs[0]] = writer[ins[0]]
                 continue
-            if op == _CONST:
+            if op == ca.OP_CONST:
                 node = Node(op, (), value=fn.instruction_constant(k))
-            elif op == _INPUT:
+            elif op == ca.OP_INPUT:
                 node = Node(op, (), input=offsets[ins[0]] + ins[1])
             else:
                 node = _simplified(nodes, Node(op, tuple(writer[i] for i in ins)))
@@ -87,7 +83,7 @@ class Tape:
         """Whether the node depends on no input."""
         const: list[bool] = []
         for node in self.nodes:
-            const.append(node.op != _INPUT and all(const[a] for a in node.args))
+            const.append(node.op != ca.OP_INPUT and all(const[a] for a in node.args))
         return const
 
     def last_use(self) -> list[int]:
@@ -106,7 +102,7 @@ class Tape:
         input's bit set of grid axes, the axes the node varies along."""
         out: list[int] = []
         for node in self.nodes:
-            if node.op == _INPUT:
+            if node.op == ca.OP_INPUT:
                 out.append(input_masks[node.input])
             else:
                 m = 0
@@ -118,23 +114,23 @@ class Tape:
 
 def _simplified(nodes: list[Node], node: Node) -> Node:
     """The fused form of an if_else pair, the constant 1 for an exact sign, else the node."""
-    if node.op == _ADD:
+    if node.op == ca.OP_ADD:
         first, second = node.args
         pair = _if_else_pair(nodes, first, second) or _if_else_pair(nodes, second, first)
         if pair is not None:
             return Node(SELECT, pair)
-    if node.op == _SIGN and _is_exact_one(nodes, node.args[0]):
-        return Node(_CONST, (), value=1.0)
+    if node.op == ca.OP_SIGN and _is_exact_one(nodes, node.args[0]):
+        return Node(ca.OP_CONST, (), value=1.0)
     return node
 
 
 def _if_else_pair(nodes: list[Node], first: int, second: int) -> tuple[int, int, int] | None:
     """(c, a, b) when ``first`` is if_else_zero(c, a) and ``second`` if_else_zero(!c, b)."""
     f, s = nodes[first], nodes[second]
-    if f.op != _IF_ELSE_ZERO or s.op != _IF_ELSE_ZERO:
+    if f.op != ca.OP_IF_ELSE_ZERO or s.op != ca.OP_IF_ELSE_ZERO:
         return None
     negation = nodes[s.args[0]]
-    if negation.op != _NOT or negation.args[0] != f.args[0]:
+    if negation.op != ca.OP_NOT or negation.args[0] != f.args[0]:
         return None
     return f.args[0], f.args[1], s.args[1]
 
@@ -142,10 +138,10 @@ def _if_else_pair(nodes: list[Node], first: int, second: int) -> tuple[int, int,
 def _is_exact_one(nodes: list[Node], k: int) -> bool:
     """Whether node k is sq(input) + c with a constant c > 0: its sign is 1 everywhere."""
     node = nodes[k]
-    if node.op != _ADD:
+    if node.op != ca.OP_ADD:
         return False
     for sq, c in (node.args, node.args[::-1]):
-        if nodes[sq].op == _SQ and nodes[c].op == _CONST and nodes[c].value > 0 and \
-                nodes[nodes[sq].args[0]].op == _INPUT:
+        if nodes[sq].op == ca.OP_SQ and nodes[c].op == ca.OP_CONST and nodes[c].value > 0 and \
+                nodes[nodes[sq].args[0]].op == ca.OP_INPUT:
             return True
     return False

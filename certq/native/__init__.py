@@ -8,9 +8,10 @@ in the stage that uses it, and a test that the two agree bit for bit.
 certq writes a few hot loops (interval tapes, the learning step) in C when a C compiler is on
 the machine, and keeps their numpy versions as the fallback: :func:`load` returns None when
 compilation is switched off (``CERTQ_NATIVE=0``), when no compiler is found, or when it fails.
-Every source is compiled after ``certq/native/rounding.h``, the one-ulp outward rounding (``up``,
-``down``) that all kernels share. Compiled objects are cached under ``CERTQ_CACHE`` (default ``~/.cache/certq``) by a hash of
-the source and flags, so each kernel is compiled once per machine.
+Every source is compiled after ``certq/native/rounding.h``, what all kernels share: the one-ulp
+outward rounding (``up``, ``down``) and the NaN-propagating minimum and maximum. Compiled
+objects are cached under ``CERTQ_CACHE`` (default ``~/.cache/certq``) by a hash of the source
+and flags, so each kernel is compiled once per machine.
 
 The flags keep IEEE semantics exact: no fast-math, no contraction of a*b+c into a fused
 multiply-add (the outward rounding of each operation assumes round-to-nearest per operation).
