@@ -62,11 +62,21 @@ def check_real(value: object, name: str, *, finite: bool = False, least: float |
 
 
 def check_lipschitz(**constants: object) -> dict[str, float]:
-    """Lipschitz constants: each a number >= 0 or inf (never nan)."""
+    """Lipschitz constants: each a number >= 0 or inf (never nan), as the least float that is
+    not below it (an int or Fraction a float cannot hold is a bound, so it rounds up)."""
     for name, value in constants.items():
         if not _is_real(value) or math.isnan(value) or value < 0:
             raise ValueError(f"{name} must be a nonnegative number or inf, got {value!r}")
-    return {name: float(value) for name, value in constants.items()}
+    return {name: _float_up(value) for name, value in constants.items()}
+
+
+def _float_up(value: numbers.Real) -> float:
+    """The least float >= ``value`` (Python compares a float with an int or Fraction exactly)."""
+    try:
+        f = float(value)
+    except OverflowError:
+        return math.inf
+    return math.nextafter(f, math.inf) if f < value else f
 
 
 def check_instance(value: object, kind: type[T], name: str) -> T:

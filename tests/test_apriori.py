@@ -257,3 +257,44 @@ def test_select_discretization_refuses_what_no_grid_can_do() -> None:
         select_discretization(contraction(), 1.0, 1.0, 10)
     with pytest.raises(ValueError, match="horizon"):
         select_discretization(contraction(), 1.0, 0.9, -2)
+
+
+def test_paper_bound_is_at_least_the_exact_formula() -> None:
+    """Theorem 5 as printed, rounded up: L_x^(3) eta for all constants 0.1 fell below the
+    exact value when the recursion's sums rounded to nearest."""
+    from fractions import Fraction
+
+    L = {"L_fx": 0.1, "L_fu": 0.1, "L_gx": 0.1, "L_gu": 0.1}
+    lx = Fraction(0)
+    for _ in range(3):  # L_A = 0: L_x^(k) = gamma L_fx L_x^(k-1) + L_gx
+        lx = Fraction(0.9) * Fraction(0.1) * lx + Fraction(0.1)
+    assert Fraction(paper_bound(L, 0.9, 3, 1.0, 0.0)) >= lx
+    assert Fraction(value_lipschitz(L, 0.9, 3)[3]) >= lx
+
+
+def test_huge_rewards_give_an_infinite_bound_not_zero() -> None:
+    """A reward magnitude whose q_max overflows leaves no finite rounding margin: the bound is
+    inf (it was 0.0 at horizon 1, below the exact 2 (L_gx eta + L_gu mu), and a ValueError
+    beyond)."""
+    L = {"L_fx": 0.5, "L_fu": 0.1, "L_gx": 1.0, "L_gu": 0.2}
+    for horizon in (1, 3, None):
+        assert eps_apriori(L, 0.99, horizon, 0.1, 0.1, reward_magnitude=1e308) == math.inf
+        assert eps_apriori(L, 0.99, horizon, 0.1, 0.1, reward_magnitude=math.inf) == math.inf
+    # The same for eps_corrected, whose max |q| also counts the tables' start.
+    abst = certq.abstract(contraction(), (20,), input_values=[[-1.0], [0.0], [1.0]],
+                          enclosure="hybrid")
+    for horizon in (1, 3, None):
+        b = eps_corrected(abst, GAMMA, horizon, init=-math.inf)
+        assert b.epsilon == math.inf and np.all(np.isinf(b.per_step)) and "overflow" in b.reason
+
+
+@pytest.mark.parametrize("name", ["eta", "mu", "reward_magnitude", "init"])
+def test_eps_apriori_refuses_nan_and_negative_sizes(name: str) -> None:
+    L = {"L_fx": 0.5, "L_fu": 0.1, "L_gx": 1.0, "L_gu": 0.2}
+    args = {"eta": 0.1, "mu": 0.1, "reward_magnitude": 1.0, "init": 0.0}
+    for bad in ((math.nan, -1.0) if name != "init" else (math.nan,)):
+        with pytest.raises(ValueError, match=name):
+            eps_apriori(L, 0.9, 5, **{**args, name: bad})
+    if name in ("eta", "mu"):
+        with pytest.raises(ValueError, match=name):
+            paper_bound(L, 0.9, 5, **{"eta": 0.1, "mu": 0.1, name: math.nan})

@@ -275,3 +275,58 @@ def test_paper_eq37_matrix_is_not_the_recursion_matrix() -> None:
 def test_bad_arguments_raise_value_error_naming_them(call, name: str) -> None:
     with pytest.raises(ValueError, match=name):
         call()
+
+
+def _exact_rows(fx: float, fu: float, gx: float, gu: float, gamma: float, steps: int,
+                la: float) -> list[tuple[Fraction, Fraction]]:
+    """Eq. 20 from (0, 0) in exact arithmetic of the float inputs."""
+    fx, fu, gx, gu, gamma, la = map(Fraction, (fx, fu, gx, gu, gamma, la))
+    rows = [(Fraction(0), Fraction(0))]
+    for _ in range(steps):
+        lx, lu = rows[-1]
+        rows.append((gamma * (fx * lx + la * fx * lu) + gx,
+                     gamma * (fu * lx + la * fu * lu) + gu))
+    return rows
+
+
+def test_recursion_iterates_bound_the_exact_ones_on_inexact_inputs() -> None:
+    """Every iterate is >= the exact one: rounding only the products with M up (the sums and
+    the product with gamma to nearest) fell below, e.g. L_x^(3) for all constants 0.1."""
+    rows = lipschitz_recursion(0.1, 0.1, 0.1, 0.1, 0.9, 3)
+    assert Fraction(rows[3, 0]) >= _exact_rows(0.1, 0.1, 0.1, 0.1, 0.9, 3, 0.0)[3][0]
+    rng = np.random.default_rng(7)
+    simple = [0.1, 0.3, 0.1 * 3, 1 / 3, 0.7, 0.9, 1.1, 5e-324, 1e-300, 1e150]
+    cases = [tuple(float(rng.choice(simple)) for _ in range(6)) for _ in range(300)]
+    cases += [tuple(rng.uniform(0.0, 1.0, 6)) for _ in range(200)]
+    for fx, fu, gx, gu, gamma, la in cases:
+        gamma = min(gamma, 1.0)
+        got = lipschitz_recursion(fx, fu, gx, gu, gamma, 6, L_A=la)
+        for row, exact in zip(got, _exact_rows(fx, fu, gx, gu, gamma, 6, la)):
+            assert all(math.isinf(g) or Fraction(g) >= e for g, e in zip(row, exact))
+
+
+def test_exact_sums_stay_exact() -> None:
+    """add_up rounds up only what is inexact, as mul_up does: exact recursions stay exact."""
+    assert add_up(0.5, 0.25) == 0.75 and add_up(1.0, 2.0**-52) == 1.0 + 2.0**-52
+    assert Fraction(add_up(1.0, 2.0**-60)) > 1  # rounds to 1.0 to nearest: moved up
+    assert add_up(1e308, 1e308) == math.inf and add_up(math.inf, 1.0) == math.inf
+
+
+def test_overflow_gives_inf_without_a_warning() -> None:
+    """inf is the upper bound of a sum, product or quotient that overflows (no numpy warning,
+    which an error filter would turn into a crash)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert add_up(1e308, 1e308) == math.inf
+        assert recursion_limit(1 - 2.0**-53, 0.0, 1e300, 0.0, 1.0) == (math.inf, 0.0)
+        assert recursion_limit(0.5, 0.0, 1e308, 1e308, 0.9)[0] == math.inf
+
+
+def test_constants_that_are_not_floats_are_rounded_up() -> None:
+    """A Lipschitz constant given as an int or a Fraction is a bound: its float must not be
+    below it."""
+    assert Fraction(recursion_matrix(2**53 + 1, 0.0)[0, 0]) >= 2**53 + 1
+    lx, _ = recursion_limit(0.0, 0.0, Fraction(1, 3), 0.0, 0.5)
+    assert Fraction(lx) >= Fraction(1, 3)

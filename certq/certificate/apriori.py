@@ -23,10 +23,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from certq._checks import check_gamma, check_horizon, check_instance, check_lipschitz
+from certq._checks import check_gamma, check_horizon, check_instance, check_lipschitz, check_real
 from certq.abstraction import Abstraction
 from certq.certificate.lipschitz import lipschitz_constants
-from certq.certificate.rounding import add_up, mul_up
+from certq.certificate.rounding import add_up, div_up, mul_up
 from certq.certificate.stability import lipschitz_recursion, recursion_limit
 from certq.inclusion import down, up
 
@@ -39,8 +39,8 @@ def _check_constants(lipschitz: object) -> dict:
     if not isinstance(lipschitz, dict) or not {"L_fx", "L_fu", "L_gx", "L_gu"} <= set(lipschitz):
         raise ValueError("lipschitz must be a dict with L_fx, L_fu, L_gx, L_gu "
                          "(certq.lipschitz_constants)")
-    check_lipschitz(**{k: lipschitz[k] for k in ("L_fx", "L_fu", "L_gx", "L_gu")})
-    return lipschitz
+    return {**lipschitz, **check_lipschitz(**{k: lipschitz[k]
+                                              for k in ("L_fx", "L_fu", "L_gx", "L_gu")})}
 
 
 def value_lipschitz(lipschitz: dict, gamma: float, horizon: int | None,
@@ -52,17 +52,10 @@ def value_lipschitz(lipschitz: dict, gamma: float, horizon: int | None,
     every L_V^(k) (the iterates increase to it); inf where the recursion diverges.
     """
     L = _check_constants(lipschitz)
-    fx, fu, gx, gu = L["L_fx"], L["L_fu"], L["L_gx"], L["L_gu"]
+    args = (L["L_fx"], L["L_fu"], L["L_gx"], L["L_gu"], gamma)
     if horizon is None:
-        return np.array([recursion_limit(fx, fu, gx, gu, gamma, L_A=L_A)[0]])  # rounded up
-    out = np.zeros(horizon + 1)
-    lx = lu = 0.0
-    for k in range(1, horizon + 1):
-        inner = add_up(lx, mul_up(L_A, lu))
-        lx, lu = (add_up(mul_up(gamma, mul_up(fx, inner)), gx),
-                  add_up(mul_up(gamma, mul_up(fu, inner)), gu))
-        out[k] = lx
-    return out
+        return np.array([recursion_limit(*args, L_A=L_A)[0]])  # rounded up
+    return lipschitz_recursion(*args, horizon, L_A=L_A)[:, 0]  # rounded up
 
 
 def paper_bound(lipschitz: dict, gamma: float, horizon: int | None, eta: float, mu: float,
@@ -77,6 +70,7 @@ def paper_bound(lipschitz: dict, gamma: float, horizon: int | None, eta: float, 
     L = _check_constants(lipschitz)
     gamma = check_gamma(gamma)
     horizon = check_horizon(horizon)
+    eta, mu = check_real(eta, "eta", least=0), check_real(mu, "mu", least=0)
     if any(math.isinf(L[k]) for k in ("L_fx", "L_fu", "L_gx", "L_gu")):
         return math.inf
     args = (L["L_fx"], L["L_fu"], L["L_gx"], L["L_gu"], gamma)
@@ -168,8 +162,11 @@ class CorrectedBound:
 
 
 def _rounding_margin(g_abs: float, init: float, gamma: float) -> float:
-    """Per sweep, what outward rounding may add to a table entry: 4 ulps of max |q|."""
-    q_max = add_up(abs(init), float(up(np.float64(g_abs) / down(np.float64(1.0 - gamma)))))
+    """Per sweep, what outward rounding may add to a table entry: 4 ulps of max |q|; inf when
+    max |q| overflows (its spacing is nan, and a nan margin made the bound 0 or an error)."""
+    q_max = add_up(abs(init), div_up(g_abs, float(down(1.0 - gamma))))
+    if not math.isfinite(q_max):
+        return math.inf
     return 4.0 * float(np.spacing(np.float64(q_max)))
 
 
@@ -185,10 +182,9 @@ def _recursion(gamma: float, L_V: np.ndarray, horizon: int | None, rho: float,
         L = float(L_V[0])
         if not math.isfinite(L):
             return np.array([math.inf])
-        a = add_up(coeffs.best_any(mul_up(gamma, L)), rho)
-        e = float(up(np.float64(a) / down(np.float64(1.0 - gamma))))
-        single = float(up(np.float64(add_up(coeffs.single, 2 * rho))
-                          / down(np.float64(1 - gamma))))
+        margin = float(down(1.0 - gamma))  # 1 - gamma rounded down
+        e = div_up(add_up(coeffs.best_any(mul_up(gamma, L)), rho), margin)
+        single = div_up(add_up(coeffs.single, 2 * rho), margin)
         multi = add_up(coeffs.best_between(mul_up(gamma, L)), mul_up(2 * gamma, e), 2 * rho)
         return np.array([max(single, multi)])
     eps = np.zeros(horizon + 1)
@@ -259,6 +255,7 @@ def eps_corrected(abst: Abstraction, gamma: float, horizon: int | None, *,
     check_instance(abst, Abstraction, "abst")
     gamma = check_gamma(gamma)
     horizon = check_horizon(horizon)
+    init = check_real(init, "init")
     size = 1 if horizon is None else horizon + 1
     why = _not_applicable(abst)
     if why:
@@ -281,6 +278,9 @@ def eps_corrected(abst: Abstraction, gamma: float, horizon: int | None, *,
     live = ~abst.terminal
     g_abs = float(max(np.max(np.abs(abst.g_low[live])), np.max(np.abs(abst.g_high[live]))))
     rho = _rounding_margin(g_abs, init, gamma)
+    if math.isinf(rho):
+        return CorrectedBound(math.inf, horizon, np.full(size, math.inf),
+                              "the values max |q| overflow, so no rounding margin is finite")
     eps = _recursion(gamma, L_V, horizon, rho, coeffs)
     return CorrectedBound(float(eps[-1]), horizon, eps)
 
@@ -299,6 +299,9 @@ def eps_apriori(lipschitz: dict, gamma: float, horizon: int | None, eta: float, 
     L = _check_constants(lipschitz)
     gamma = check_gamma(gamma)
     horizon = check_horizon(horizon)
+    eta, mu = check_real(eta, "eta", least=0), check_real(mu, "mu", least=0)
+    reward_magnitude = check_real(reward_magnitude, "reward_magnitude", least=0)
+    init = check_real(init, "init")
     L_V = value_lipschitz(L, gamma, horizon, L_A)
     if not np.all(np.isfinite(L_V)):
         return math.inf

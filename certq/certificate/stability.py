@@ -56,8 +56,8 @@ def paper_eq37_matrix(L_fx: float, L_A: float) -> np.ndarray:
     It is NOT the matrix of the recursion (see :func:`recursion_matrix`): it lacks L_fu and
     the products with L_A. It is kept only so docs and tests can show the erratum.
     """
-    check_lipschitz(L_fx=L_fx, L_A=L_A)
-    return np.array([[L_fx, L_A], [L_fx, L_A]], dtype=float)
+    L = check_lipschitz(L_fx=L_fx, L_A=L_A)
+    return np.array([[L["L_fx"], L["L_A"]], [L["L_fx"], L["L_A"]]], dtype=float)
 
 
 def lipschitz_recursion(
@@ -74,19 +74,19 @@ def lipschitz_recursion(
 
     Row 0 is ``init``; the paper's Assumption 4 (constant initial table) gives (0, 0), so
     row k is the paper's (L_xi^(k), L_v^(k)) and row 1 equals (L_gx, L_gu). Infinite
-    constants propagate as inf, never nan (0 * inf = 0). The products with M round up, the
-    rest to nearest: these iterates feed the paper's bound, which is reported, not relied on
-    (the a-priori bound rounds every step up, certq.certificate.apriori.value_lipschitz).
+    constants propagate as inf, never nan (0 * inf = 0). Every product and sum rounds up, so
+    each row is >= the exact iterate: the a-priori bound takes L_x^(k) as its Lipschitz
+    constant of V^(k) (certq.certificate.apriori.value_lipschitz).
     """
-    check_lipschitz(L_gx=L_gx, L_gu=L_gu, init_x=init[0], init_u=init[1])
+    L = check_lipschitz(L_gx=L_gx, L_gu=L_gu, init_x=init[0], init_u=init[1])
     gamma = check_gamma(gamma, allow_one=True)
     steps = check_count(steps, "steps")
     (a, b), (c, d) = recursion_matrix(L_fx, L_fu, L_A).tolist()  # floats: overflow -> inf
-    rows = [(float(init[0]), float(init[1]))]
+    rows = [(L["init_x"], L["init_u"])]
     for _ in range(steps):
         lx, lu = rows[-1]
-        rows.append((gamma * (mul_up(a, lx) + mul_up(b, lu)) + L_gx,
-                     gamma * (mul_up(c, lx) + mul_up(d, lu)) + L_gu))
+        rows.append((add_up(mul_up(gamma, add_up(mul_up(a, lx), mul_up(b, lu))), L["L_gx"]),
+                     add_up(mul_up(gamma, add_up(mul_up(c, lx), mul_up(d, lu))), L["L_gu"])))
     return np.array(rows, dtype=float)
 
 
