@@ -33,7 +33,7 @@ _SLAB_PAIRS = 1 << 16  # pairs evaluated together: large enough for numpy, small
 
 def abstract(model: Model, cells: object = None, *, widths: object = None,
              inputs: object = None, input_widths: object = None, input_values: object = None,
-             enclosure: str | None = None, lipschitz: tuple[float, float] | None = None,
+             enclosure: str | None = None, lipschitz: tuple[float, ...] | None = None,
              memory_limit: int | None = None, progress: Progress | None = None,
              backend: str = "numpy", client: object = None, eta: object = None,
              mu: object = None, method: str | None = None) -> Abstraction:
@@ -47,8 +47,9 @@ def abstract(model: Model, cells: object = None, *, widths: object = None,
         enclosure: one of ``METHODS`` (default ``"jacobian"``; see
             :mod:`certq.abstraction.enclosures`), or the unsound baseline ``"centre"``
             (:mod:`certq.abstraction.baseline`). ``Abstraction.method`` records it.
-        lipschitz: ``(L_fx, L_fu)`` for ``enclosure="lipschitz"``, trusted as given; by
-            default they are bounded from interval Jacobians over the whole domain.
+        lipschitz: ``(L_fx, L_fu)`` for ``enclosure="lipschitz"`` (``(L_fx, L_fu, L_fw)``
+            for a model with disturbances), trusted as given; by default they are bounded from
+            interval Jacobians over the whole domain.
         memory_limit: bytes the stored relation may take; by default half the machine's
             memory. A larger relation is refused with the estimate, before it is allocated.
         progress: called as ``progress(done, total)`` with pair counts while building.
@@ -87,7 +88,7 @@ def _written(old_value: object, old: str, new: str) -> str:
 
 
 def _checked(model: object, enclosure: object, name: str, lipschitz: object, backend: object,
-             client: object) -> tuple[Executor | None, tuple[float, float] | None]:
+             client: object) -> tuple[Executor | None, tuple[float, ...] | None]:
     """The backend's executor (None: this process) and the given Lipschitz constants, once
     the arguments are checked; ``name`` is what the caller called the enclosure."""
     check_instance(model, Model, "model")
@@ -99,20 +100,22 @@ def _checked(model: object, enclosure: object, name: str, lipschitz: object, bac
         return elsewhere, None
     if enclosure != "lipschitz":
         raise ValueError(f"lipschitz= is only used by {name}='lipschitz'")
-    return elsewhere, _lipschitz_pair(lipschitz)
+    return elsewhere, _lipschitz_constants(lipschitz, model.p > 0)
 
 
-def _lipschitz_pair(lipschitz: object) -> tuple[float, float]:
-    """``lipschitz=`` as (L_fx, L_fu), each checked as every Lipschitz constant of certq."""
+def _lipschitz_constants(lipschitz: object, disturbed: bool) -> tuple[float, ...]:
+    """``lipschitz=`` as (L_fx, L_fu), or (L_fx, L_fu, L_fw) for a disturbed model, each
+    checked as every Lipschitz constant of certq."""
+    names = ("L_fx", "L_fu", "L_fw") if disturbed else ("L_fx", "L_fu")
+    what = f"{'a triple' if disturbed else 'a pair'} of numbers ({', '.join(names)})"
     try:
-        pair = tuple(lipschitz)
+        given = tuple(lipschitz)
     except TypeError:
-        raise TypeError(f"lipschitz must be a pair of numbers (L_fx, L_fu), "
-                        f"got {lipschitz!r}") from None
-    if len(pair) != 2:
-        raise ValueError(f"lipschitz must be a pair of numbers (L_fx, L_fu), got {lipschitz!r}")
-    constants = check_lipschitz(**{"lipschitz's L_fx": pair[0], "lipschitz's L_fu": pair[1]})
-    return constants["lipschitz's L_fx"], constants["lipschitz's L_fu"]
+        raise TypeError(f"lipschitz must be {what}, got {lipschitz!r}") from None
+    if len(given) != len(names):
+        raise ValueError(f"lipschitz must be {what}, got {lipschitz!r}")
+    constants = check_lipschitz(**{f"lipschitz's {k}": v for k, v in zip(names, given)})
+    return tuple(constants[f"lipschitz's {k}"] for k in names)
 
 
 def _terminal_cells(model: Model, grid: Grid) -> tuple[np.ndarray, ...]:
@@ -136,19 +139,23 @@ def _terminal_cells(model: Model, grid: Grid) -> tuple[np.ndarray, ...]:
 
 
 def _builder(model: Model, grid: Grid, inp: InputSet, enclosure: str,
-             lipschitz: tuple[float, float] | None) -> tuple[Builder, dict]:
+             lipschitz: tuple[float, ...] | None) -> tuple[Builder, dict]:
     """The builder of the enclosure, and what the abstraction records of it: for the balls the
-    largest half-widths eta and mu (the paper's) and for "lipschitz" the constants used."""
+    largest half-widths eta, mu (the paper's) and omega (of the disturbance box), and for
+    "lipschitz" the constants used: (L_fx, L_fu), with L_fw for a disturbed model."""
     info: dict = {}
     builder = Builder(model, grid, inp, enclosure, None)
     if enclosure in ("lipschitz", "local-lipschitz"):
         info["eta"] = float(max(np.max(h) for h in grid.half_widths))
         info["mu"] = float(np.max(inp.half_widths)) if inp.half_widths.size else 0.0
+        info["omega"] = float(np.max(model.disturbance_half_widths, initial=0.0))
     if enclosure == "lipschitz":
         consts = lipschitz if lipschitz is not None else \
             ball_constants(model, inp, builder.slabs(0, grid.shape[0]))
-        info["lipschitz"] = (float(consts[0]), float(consts[1]))
-        builder = replace(builder, ball=(*info["lipschitz"], info["eta"], info["mu"]))
+        info["lipschitz"] = tuple(float(c) for c in consts[:3 if model.p else 2])
+        lfw = info["lipschitz"][2] if model.p else 0.0
+        builder = replace(builder, ball=(*info["lipschitz"][:2], lfw, info["eta"], info["mu"],
+                                         info["omega"]))
     return builder, info
 
 
@@ -171,7 +178,7 @@ class Builder:
     grid: Grid
     inputs: InputSet
     enclosure: str
-    ball: Ball | None  # (L_fx, L_fu, eta, mu) for "lipschitz"
+    ball: Ball | None  # (L_fx, L_fu, L_fw, eta, mu, omega) for "lipschitz"
 
     @property
     def row_cells(self) -> int:

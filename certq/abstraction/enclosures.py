@@ -4,19 +4,24 @@ bounds.
 Each method is sound (they differ in tightness); its rule is one function:
 
 * ``"jacobian"`` (default, :func:`_jacobian_radii`): per-dimension radii r_i = sum_j
-  sup|df_i/dx_j| h_j + sum_k sup|df_i/du_k| w_k around an enclosure of f(centre, input centre);
+  sup|df_i/dx_j| h_j + sum_k sup|df_i/du_k| w_k + sum_l sup|df_i/dw_l| d_l around an enclosure
+  of f(centre, input centre, disturbance centre);
 * ``"interval"``: the natural interval image of the pair's box (in :func:`successor_boxes`);
 * ``"hybrid"``: the intersection of the two boxes above ("jacobian" takes this intersection
   too wherever the interval image is computed anyway, i.e. for tapes that may jump or be
   undefined: :func:`_within_image`);
 * ``"lipschitz"`` (:func:`_lipschitz_radii`): the paper's ball f(s_c, a_c) + (L_fx eta + L_fu
-  mu) B in the infinity norm, with global constants bounded over the whole domain
+  mu + L_fw omega) B in the infinity norm, with global constants bounded over the whole domain
   (:func:`ball_constants`) or given;
 * ``"local-lipschitz"`` (:func:`_local_lipschitz_radii`): the same ball with the constants
   bounded cell by cell.
 
 Where a component of f may jump on a pair (an undecided comparison, if_else, floor, ...) the
 mean-value bounds do not hold, and that component falls back to its interval image.
+
+A disturbed model's disturbances ride on the input axis (:attr:`Model.input_axis`, u then w):
+every input cell is paired with the whole disturbance box, so every box and reward bound holds
+for every w of it, and the mean-value methods bound the derivative in w as they do in u.
 """
 
 from __future__ import annotations
@@ -36,21 +41,41 @@ from certq.model import Model
 METHODS = ("jacobian", "interval", "hybrid", "lipschitz", "local-lipschitz")
 """The sound enclosures, ``abstract(enclosure=...)``."""
 
-Ball = tuple[float, float, float, float]
-"""(L_fx, L_fu, eta, mu) of the global "lipschitz" ball, eta and mu the largest half-widths."""
+Ball = tuple[float, float, float, float, float, float]
+"""(L_fx, L_fu, L_fw, eta, mu, omega) of the global "lipschitz" ball, eta, mu and omega the
+largest half-widths of the cells, the input cells and the disturbance box."""
 Boxes = tuple[list[np.ndarray], list[np.ndarray], np.ndarray]
 
 
 # ------------------------------------------------------------------------------ tapes
 def _axes(model: Model) -> list[ca.SX]:
-    return [model.x[k] for k in range(model.n)] + [model.u]
+    return [model.x[k] for k in range(model.n)] + [model.input_axis]
+
+
+def input_boxes(model: Model, inputs: InputSet) -> tuple[np.ndarray, np.ndarray]:
+    """The boxes of the last grid axis: each input cell with the whole disturbance box."""
+    return model.with_disturbances(inputs.lo, inputs.hi)
+
+
+def _input_centres(model: Model, inputs: InputSet) -> tuple[np.ndarray, np.ndarray]:
+    """The point boxes of the input cells' centres with the disturbance box's centre."""
+    c = np.hstack([inputs.centres, np.broadcast_to(model.disturbance_centre,
+                                                   (inputs.size, model.p))])
+    return c, c
+
+
+def _varied(model: Model, inputs_too: bool) -> ca.SX:
+    """The variables a mean-value radius sums over: x, u unless the input cells are single
+    values (zero widths: their columns would only ever be multiplied by 0), then w."""
+    return ca.vertcat(model.x, model.u, model.w) if inputs_too else \
+        ca.vertcat(model.x, model.w)
 
 
 def _jacobian(model: Model, inputs_too: bool = True) -> ca.SX:
-    """df/d(x, u), or df/dx alone when the input cells are single values (zero widths); its
-    tape is made once per model by :func:`_tape`."""
-    z = ca.vertcat(model.x, model.u)
-    return ca.jacobian(differentiable_form(model.next_state, z), z if inputs_too else model.x)
+    """df/d(x, u, w), or df/d(x, w) when the input cells are single values; its tape is made
+    once per model by :func:`_tape`."""
+    z = model.input_axis_of_all
+    return ca.jacobian(differentiable_form(model.next_state, z), _varied(model, inputs_too))
 
 
 @lru_cache(maxsize=64)
@@ -68,7 +93,7 @@ def _tape(model: Model, kind: str) -> GridTape:
 def _may_jump_or_be_undefined(model: Model) -> bool:
     """Whether the dynamics' tape has an operation that may jump or leave its domain; once per
     model (a walk over the tape)."""
-    z = ca.vertcat(model.x, model.u)
+    z = model.input_axis_of_all
     return may_jump(model.next_state, z) or may_be_undefined(model.next_state, z)
 
 
@@ -93,23 +118,24 @@ def _row_sum_max(jac: GridBounds, n: int, cols: range) -> np.ndarray:
     return best
 
 
-def _half_widths(rows: Slab, inputs: InputSet) -> list[np.ndarray]:
-    """Per variable, its half-widths shaped to broadcast over (K_0, ..., K_{n-1}, n_inputs)."""
+def _half_widths(model: Model, rows: Slab, inputs: InputSet) -> list[np.ndarray]:
+    """Per variable of :func:`_varied`, its half-widths shaped to broadcast over
+    (K_0, ..., K_{n-1}, n_inputs)."""
     nd = len(rows.centres) + 1
     out = [h.reshape(broadcast_shape(k, nd, h.size)) for k, h in enumerate(rows.half_widths)]
-    for j in range(inputs.dim):
-        out.append(inputs.half_widths[:, j].reshape(
-            broadcast_shape(nd - 1, nd, inputs.size)))
-    return out
+    if not inputs.is_finite_set:
+        for j in range(inputs.dim):
+            out.append(inputs.half_widths[:, j].reshape(
+                broadcast_shape(nd - 1, nd, inputs.size)))
+    return out + [np.float64(h) for h in model.disturbance_half_widths]
 
 
 # -------------------------------------------------------------------- the radii
 def _jacobian_bounds(model: Model, rows: Slab, inputs: InputSet) -> tuple[GridBounds, int]:
-    """The Jacobian's bounds over the slab's pairs and its columns: x's, and u's unless the
-    inputs are values (zero widths: their columns would only ever be multiplied by 0)."""
-    columns = model.n if inputs.is_finite_set else model.n + model.m
-    jac = bounds_of(_tape(model, "jacobian" if columns > model.n else "jacobian x"),
-                    rows.boxes + [(inputs.lo, inputs.hi)])
+    """The Jacobian's bounds over the slab's pairs and its number of columns (:func:`_varied`)."""
+    columns = model.n + model.p + (0 if inputs.is_finite_set else model.m)
+    jac = bounds_of(_tape(model, "jacobian x" if inputs.is_finite_set else "jacobian"),
+                    rows.boxes + [input_boxes(model, inputs)])
     return jac, columns
 
 
@@ -117,16 +143,17 @@ def _jacobian_radii(model: Model, rows: Slab, inputs: InputSet,
                     ball: Ball | None) -> list[np.ndarray]:
     """"jacobian" and "hybrid": r_i = sum_j sup|df_i/dz_j| h_j over the pair, per dimension."""
     jac, columns = _jacobian_bounds(model, rows, inputs)
-    widths = _half_widths(rows, inputs)
+    widths = _half_widths(model, rows, inputs)
     return [_scaled_sum([(jac.magnitude(i, j), widths[j]) for j in range(columns)])
             for i in range(model.n)]
 
 
 def _lipschitz_radii(model: Model, rows: Slab, inputs: InputSet,
                      ball: Ball | None) -> list[np.ndarray]:
-    """"lipschitz": the paper's radius L_fx eta + L_fu mu, the global constants of ``ball``."""
-    lfx, lfu, eta, mu = ball
-    r = _scaled_sum([(np.float64(lfx), np.float64(eta)), (np.float64(lfu), np.float64(mu))])
+    """"lipschitz": the paper's radius L_fx eta + L_fu mu (+ L_fw omega), the global constants
+    of ``ball``."""
+    lfx, lfu, lfw, eta, mu, omega = (np.float64(v) for v in ball)
+    r = _scaled_sum([(lfx, eta), (lfu, mu), (lfw, omega)])
     return [r] * model.n
 
 
@@ -137,8 +164,11 @@ def _local_lipschitz_radii(model: Model, rows: Slab, inputs: InputSet,
     jac, columns = _jacobian_bounds(model, rows, inputs)
     eta = np.float64(max(np.max(h) for h in rows.half_widths))
     mu = np.float64(np.max(inputs.half_widths)) if inputs.half_widths.size else 0.0
+    omega = np.float64(np.max(model.disturbance_half_widths, initial=0.0))
+    w_first = columns - model.p
     r = _scaled_sum([(_row_sum_max(jac, n, range(n)), eta),
-                     (_row_sum_max(jac, n, range(n, columns)), np.float64(mu))])
+                     (_row_sum_max(jac, n, range(n, w_first)), np.float64(mu)),
+                     (_row_sum_max(jac, n, range(w_first, columns)), omega)])
     return [r] * n
 
 
@@ -158,7 +188,7 @@ def successor_boxes(model: Model, rows: Slab, inputs: InputSet, enclosure: str,
     full = rows.shape + (inputs.size,)
     n = model.n
     need_image = enclosure in ("interval", "hybrid") or _may_jump_or_be_undefined(model)
-    image = bounds_of(_tape(model, "dynamics"), rows.boxes + [(inputs.lo, inputs.hi)]) \
+    image = bounds_of(_tape(model, "dynamics"), rows.boxes + [input_boxes(model, inputs)]) \
         if need_image else None
     undefined = np.zeros(full, bool)
     if image is not None:
@@ -183,7 +213,7 @@ def _around_centre(model: Model, rows: Slab, inputs: InputSet,
     """The boxes of ``radii`` around an enclosure of f(centre, input centre), rounded
     outwards, and where f may be undefined at the centres."""
     centre_boxes = [(c[:, None], c[:, None]) for c in rows.centres] + \
-        [(inputs.centres, inputs.centres)]
+        [_input_centres(model, inputs)]
     centre = bounds_of(_tape(model, "dynamics"), centre_boxes)
     undefined = np.zeros(rows.shape + (inputs.size,), bool)
     lo_out, hi_out = [], []
@@ -214,21 +244,23 @@ def _within_image(lo_out: list[np.ndarray], hi_out: list[np.ndarray], image: Gri
     return lo_new, hi_new
 
 
-def ball_constants(model: Model, inputs: InputSet, slabs: Iterable[Slab]) -> tuple[float, float]:
-    """Global L_fx, L_fu (infinity norm) over the whole domain: the max of per-cell bounds
-    over the ``slabs`` that cover it."""
-    lfx = lfu = np.float64(0.0)
+def ball_constants(model: Model, inputs: InputSet,
+                   slabs: Iterable[Slab]) -> tuple[float, float, float]:
+    """Global L_fx, L_fu, L_fw (infinity norm) over the whole domain: the max of per-cell
+    bounds over the ``slabs`` that cover it (L_fw is 0 for a model without disturbances)."""
+    n, m = model.n, model.m
+    parts = (range(n), range(n, n + m), range(n + m, n + m + model.p))
+    best = [np.float64(0.0)] * 3
     for rows in slabs:
-        jac = bounds_of(_tape(model, "jacobian"), rows.boxes + [(inputs.lo, inputs.hi)])
-        lfx = max(lfx, np.max(_row_sum_max(jac, model.n, range(model.n))))
-        lfu = max(lfu, np.max(_row_sum_max(jac, model.n, range(model.n, model.n + model.m))))
-    return float(lfx), float(lfu)
+        jac = bounds_of(_tape(model, "jacobian"), rows.boxes + [input_boxes(model, inputs)])
+        best = [max(b, np.max(_row_sum_max(jac, n, cols))) for b, cols in zip(best, parts)]
+    return float(best[0]), float(best[1]), float(best[2])
 
 
 # ------------------------------------------------------------------------ the reward
 def reward_bounds(model: Model, rows: Slab, inputs: InputSet) -> tuple[np.ndarray, np.ndarray]:
     """g_low, g_high over a slab's pairs, (cells, inputs); infinite where g may be undefined."""
-    reward = bounds_of(_tape(model, "reward"), rows.boxes + [(inputs.lo, inputs.hi)])
+    reward = bounds_of(_tape(model, "reward"), rows.boxes + [input_boxes(model, inputs)])
     full = rows.shape + (inputs.size,)
     cells = int(np.prod(rows.shape))
     lo, hi = (np.broadcast_to(a, full).reshape(cells, inputs.size).copy()

@@ -38,7 +38,7 @@ class Abstraction:
     goal_meets: np.ndarray  # cell meets the goal box
     avoid_inside: np.ndarray  # cell lies in one avoid box
     avoid_meets: np.ndarray  # cell meets some avoid box
-    lipschitz: tuple[float, float] | None = None  # (L_fx, L_fu) used by the ball methods
+    lipschitz: tuple[float, ...] | None = None  # (L_fx, L_fu[, L_fw]) used by "lipschitz"
     build_seconds: float = 0.0
     info: dict = field(default_factory=dict)
 
