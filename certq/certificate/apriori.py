@@ -43,6 +43,17 @@ def _check_constants(lipschitz: object) -> dict:
                                               for k in ("L_fx", "L_fu", "L_gx", "L_gu")})}
 
 
+def _disturbance_constants(lipschitz: dict, omega: float) -> tuple[float, float]:
+    """L_fw and L_gw of the dict, needed (and checked) only when the disturbances vary."""
+    if omega == 0:
+        return 0.0, 0.0
+    if not {"L_fw", "L_gw"} <= set(lipschitz):
+        raise ValueError("omega > 0 needs L_fw and L_gw in lipschitz "
+                         "(certq.lipschitz_constants of the disturbed model)")
+    c = check_lipschitz(L_fw=lipschitz["L_fw"], L_gw=lipschitz["L_gw"])
+    return c["L_fw"], c["L_gw"]
+
+
 def value_lipschitz(lipschitz: dict, gamma: float, horizon: int | None,
                     L_A: float = 0.0) -> np.ndarray:
     """Upper bounds of L_V^(k), the Lipschitz constant in the state of V^(k) = max_v q^(k).
@@ -286,27 +297,34 @@ def eps_corrected(abst: Abstraction, gamma: float, horizon: int | None, *,
 
 
 def eps_apriori(lipschitz: dict, gamma: float, horizon: int | None, eta: float, mu: float,
-                *, L_A: float = 0.0, reward_magnitude: float = 0.0, init: float = 0.0) -> float:
+                *, L_A: float = 0.0, reward_magnitude: float = 0.0, init: float = 0.0,
+                omega: float = 0.0) -> float:
     """The corrected bound from the model's constants alone, for cells of half-width <= eta
-    (infinity norm) and input cells of half-width <= mu (0 for input values).
+    (infinity norm), input cells of half-width <= mu (0 for input values) and, for a model
+    with disturbances, a disturbance box of half-width <= omega.
 
-    It assumes what eps_corrected measures: per pair, g_high - g_low <= 2 (L_gx eta + L_gu mu)
-    (true of exact reward ranges) and a successor box of half-width <= r = L_fx eta + L_fu mu
-    in every dimension (true of the "jacobian" and "hybrid" methods with these constants); and
-    the conditions of the corrected bound (Lipschitz value function, an invariant box).
-    Then w1 <= 2 r + 2 eta and w2 <= 2 r. ``reward_magnitude`` bounds |g| (rounding margin).
+    It assumes what eps_corrected measures: per pair, g_high - g_low <= 2 (L_gx eta + L_gu mu
+    + L_gw omega) (true of exact reward ranges) and a successor box of half-width <= r = L_fx
+    eta + L_fu mu + L_fw omega in every dimension (true of the "jacobian" and "hybrid" methods
+    with these constants); and the conditions of the corrected bound (Lipschitz value
+    function, an invariant box). Then w1 <= 2 r + 2 eta and w2 <= 2 r. ``reward_magnitude``
+    bounds |g| (rounding margin).
     """
     L = _check_constants(lipschitz)
     gamma = check_gamma(gamma)
     horizon = check_horizon(horizon)
     eta, mu = check_real(eta, "eta", least=0), check_real(mu, "mu", least=0)
+    omega = check_real(omega, "omega", least=0)
     reward_magnitude = check_real(reward_magnitude, "reward_magnitude", least=0)
     init = check_real(init, "init")
     L_V = value_lipschitz(L, gamma, horizon, L_A)
     if not np.all(np.isfinite(L_V)):
         return math.inf
-    dg = mul_up(2.0, add_up(mul_up(L["L_gx"], eta), mul_up(L["L_gu"], mu)))
-    r = mul_up(_WIDEN, add_up(mul_up(L["L_fx"], eta), mul_up(L["L_fu"], mu)))
+    L_fw, L_gw = _disturbance_constants(lipschitz, omega)
+    dg = mul_up(2.0, add_up(add_up(mul_up(L["L_gx"], eta), mul_up(L["L_gu"], mu)),
+                            mul_up(L_gw, omega)))
+    r = mul_up(_WIDEN, add_up(add_up(mul_up(L["L_fx"], eta), mul_up(L["L_fu"], mu)),
+                              mul_up(L_fw, omega)))
     coeffs = _Coefficients(np.array([dg]), np.array([add_up(mul_up(2.0, r), mul_up(2.0, eta))]),
                            np.array([mul_up(2.0, r)]), np.array([False]))
     rho = _rounding_margin(reward_magnitude, init, gamma)

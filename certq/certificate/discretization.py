@@ -72,7 +72,8 @@ class _Request:
     def bound(self, eta: float, mu: float) -> float:
         """eps_apriori of cells of half-width eta and input cells of half-width mu."""
         return eps_apriori(self.lipschitz, self.gamma, self.horizon, eta, mu, L_A=self.L_A,
-                           reward_magnitude=self.reward_magnitude)
+                           reward_magnitude=self.reward_magnitude,
+                           omega=float(np.max(self.model.disturbance_half_widths, initial=0.0)))
 
 
 def select_discretization(model: Model, epsilon: float, gamma: float, horizon: int | None,
@@ -90,11 +91,16 @@ def select_discretization(model: Model, epsilon: float, gamma: float, horizon: i
     deprecated name) and checks :func:`eps_corrected`, which
     needs none of eps_apriori's assumptions; while it exceeds ``epsilon``, every count grows by
     a quarter. Raises ValueError when no grid can meet epsilon: the model has terminal sets, the
-    reward or dynamics is not Lipschitz, the horizon is unbounded with gamma L_fx >= 1, or the
-    grid would exceed MAX_PAIRS pairs.
+    reward or dynamics is not Lipschitz, the horizon is unbounded with gamma L_fx >= 1, the
+    disturbances alone spread the successors too far, or the grid would exceed MAX_PAIRS
+    pairs.
     """
     enclosure = renamed(enclosure, method, "enclosure", "method", "hybrid")
     request = _request(model, epsilon, gamma, horizon, L_A, input_values)
+    floor = request.bound(0.0, 0.0)
+    if floor >= epsilon:
+        raise ValueError(f"no grid meets epsilon={epsilon:g}: the disturbances alone (and the "
+                         f"rounding margin) give an a-priori bound of {floor:.4g}")
     cells, inputs = _first_counts(request)
     while True:
         plan = _plan(request, cells, inputs)
@@ -146,12 +152,11 @@ def _lipschitz(model: Model, gamma: float, horizon: int | None, L_A: float,
 
 
 def _reward_magnitude(model: Model) -> float:
-    """A bound of |g| over the state box times the input box."""
+    """A bound of |g| over the state box times the input box (times the disturbance box)."""
     s_lo, s_hi = model.state_bounds
-    u_lo, u_hi = model.input_bounds
-    g = bound_on_grid(model.reward, [model.x[k] for k in range(model.n)] + [model.u],
+    g = bound_on_grid(model.reward, [model.x[k] for k in range(model.n)] + [model.input_axis],
                       [(np.array([[l]]), np.array([[h]])) for l, h in zip(s_lo, s_hi)]
-                      + [(u_lo[None, :], u_hi[None, :])], "reward").entry(0)
+                      + [model.with_disturbances(*model.input_bounds)], "reward").entry(0)
     return float(max(np.max(np.abs(g[0])), np.max(np.abs(g[1]))))
 
 

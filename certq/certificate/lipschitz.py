@@ -4,8 +4,10 @@ In the infinity norm of the paper (Assumptions 1 and 2):
 
 * ``L_fx = sup max_i sum_j |df_i/dx_j|`` and ``L_fu = sup max_i sum_k |df_i/du_k|``;
 * ``L_gx = sup sum_j |dg/dx_j|`` and ``L_gu = sup sum_k |dg/du_k|``;
+* for a model with disturbances, ``L_fw`` and ``L_gw`` alike in w (0 without);
 
-the sup over the state box times the input box. Each sup is bounded by evaluating the interval
+the sup over the state box times the input box times the disturbance box (the disturbance box
+enters whole, as one box, so every constant holds for every w). Each sup is bounded by evaluating the interval
 Jacobian (of :func:`certq.inclusion.differentiable_form`, so clipping by fmin/fmax costs the
 hull of its branches) over every box of a moderate grid and taking the largest row sum: the
 grid's boxes cover the domain, so the maximum over them is a sound bound of the sup, and the
@@ -41,11 +43,12 @@ def _axis_edges(lo: float, hi: float, count: int) -> tuple[np.ndarray, np.ndarra
 
 
 def _input_boxes(model: Model, count: int) -> tuple[np.ndarray, np.ndarray]:
-    """The product grid of the input box, ``count`` boxes per input dimension: (K, m) each."""
+    """The product grid of the input box, ``count`` boxes per input dimension, each with the
+    whole disturbance box: (K, m + p) each."""
     parts = [_axis_edges(float(l), float(h), count) for l, h in zip(*model.input_bounds)]
     lo = np.stack(np.meshgrid(*[p[0] for p in parts], indexing="ij"), -1).reshape(-1, model.m)
     hi = np.stack(np.meshgrid(*[p[1] for p in parts], indexing="ij"), -1).reshape(-1, model.m)
-    return lo, hi
+    return model.with_disturbances(lo, hi)
 
 
 def _add_up(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -80,15 +83,16 @@ def _flagged(b: GridBounds, rows: int) -> tuple[int, int]:
 
 def lipschitz_constants(model: Model, *, input_values: object = None,
                         boxes: int = DEFAULT_BOXES) -> dict:
-    """L_fx, L_fu, L_gx, L_gu of ``model`` over its whole domain, or inf with the reason.
+    """L_fx, L_fu, L_gx, L_gu (and L_fw, L_gw) of ``model`` over its whole domain, or inf with
+    the reason.
 
     Args:
         input_values: a finite input set (k, m); L_fx and L_gx are then bounded over these
             inputs only (the inputs the abstraction uses), L_fu and L_gu over the input box.
         boxes: about how many boxes the state x input grid has (the same count per axis).
 
-    Returns ``{"L_fx", "L_fu", "L_gx", "L_gu": float, "reasons": {name: why it is inf},
-    "boxes_per_axis": int}``.
+    Returns ``{"L_fx", "L_fu", "L_gx", "L_gu", "L_fw", "L_gw": float, "reasons": {name: why
+    it is inf}, "boxes_per_axis": int}``.
     """
     check_instance(model, Model, "model")
     boxes = check_count(boxes, "boxes", least=2)
@@ -100,16 +104,18 @@ def lipschitz_constants(model: Model, *, input_values: object = None,
         point_inputs = box_inputs
     else:
         v = np.asarray(input_values, float).reshape(-1, model.m)
-        point_inputs = (v, v)
-    z = ca.vertcat(model.x, model.u)
-    axes = [model.x[k] for k in range(model.n)] + [model.u]
-    n = model.n
+        point_inputs = model.with_disturbances(v, v)
+    z = model.input_axis_of_all
+    axes = [model.x[k] for k in range(model.n)] + [model.input_axis]
+    n, m = model.n, model.m
     out: dict = {"reasons": {}, "boxes_per_axis": per_axis}
     for name, expr, rows in (("f", model.next_state, n), ("g", model.reward, 1)):
         what = "dynamics" if name == "f" else "reward"
-        consts = {}
-        for part, inputs, cols in (("x", point_inputs, range(n)),
-                                   ("u", box_inputs, range(n, n + model.m))):
+        consts = {f"L_{name}w": 0.0}
+        parts = [("x", point_inputs, range(n)), ("u", box_inputs, range(n, n + m))]
+        if model.p:
+            parts.append(("w", box_inputs, range(n + m, n + m + model.p)))
+        for part, inputs, cols in parts:
             grid = states + [inputs]
             image = bound_on_grid(expr, axes, grid, what)
             jac = bound_on_grid(ca.jacobian(differentiable_form(expr, z), z), axes, grid,
@@ -133,4 +139,5 @@ def lipschitz_constants(model: Model, *, input_values: object = None,
                 out["reasons"][key] = (f"the interval Jacobian of the {what} is unbounded on "
                                        f"the domain (a derivative may be infinite)")
         out.update(consts)
-    return {k: out[k] for k in ("L_fx", "L_fu", "L_gx", "L_gu", "reasons", "boxes_per_axis")}
+    return {k: out[k] for k in ("L_fx", "L_fu", "L_gx", "L_gu", "L_fw", "L_gw", "reasons",
+                                "boxes_per_axis")}

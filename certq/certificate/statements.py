@@ -24,7 +24,8 @@ class Statement(NamedTuple):
 def statements(c: Certificate) -> tuple[list[str], list[str]]:
     """The guarantees in plain words (conditions) and what does not hold or apply (notes)."""
     said = [*_value_bounds(c), *_reach(c), *_start(c), *_steps_reading(c), *_apriori(c),
-            *_infinite_constants(c), *_paper_bound(c), *_lmi(c), *_inputs(c)]
+            *_infinite_constants(c), *_paper_bound(c), *_lmi(c), *_inputs(c),
+            *_disturbances(c)]
     return ([s.text for s in said if s.kind == "condition"],
             [s.text for s in said if s.kind == "note"])
 
@@ -61,7 +62,8 @@ def _value_bounds(c: Certificate) -> list[Statement]:
         f"Value bounds (Theorem 3, a posteriori): for every state x in a cell s and "
         f"{'the input value a' if a.inputs.is_finite_set else 'every input v in the input cell a'}"
         f", the true optimal Q-value q(x, {'a' if a.inputs.is_finite_set else 'v'}) lies between "
-        f"q_low(s, a) and q_high(s, a) ({tables}). epsilon = {_fmt(c.epsilon)} is the largest "
+        f"q_low(s, a) and q_high(s, a){' (of every disturbance: see below)' if c.model.p else ''}"
+        f" ({tables}). epsilon = {_fmt(c.epsilon)} is the largest "
         f"gap over all pairs: each table is within epsilon of the true Q-value everywhere. "
         f"gap.png maps the gap of the input the 'low' controller applies. This needs only a "
         f"sound abstraction (method {a.method!r}).")
@@ -190,3 +192,17 @@ def _inputs(c: Certificate) -> list[Statement]:
              else f"{a.n_inputs} fixed values")
     return _note(f"The inputs are {which}: every guarantee is about controllers that "
                  f"apply only these values.")
+
+
+def _disturbances(c: Certificate) -> list[Statement]:
+    """With disturbances, what the tables and the reach steps are about."""
+    model = c.model
+    if not model.p:
+        return []
+    lo, hi = (b.tolist() for b in model.disturbance_bounds)
+    return _condition(
+        f"Disturbances: every guarantee holds whatever disturbance w in [{lo}, {hi}] "
+        f"({', '.join(model.disturbance_names)}) occurs at each step, chosen by an adversary "
+        f"who may see the state and the input. q_low bounds from below the robust Q-value "
+        f"(the worst case over the disturbances) and q_high bounds from above the best case; "
+        f"the reach steps hold for every disturbance sequence.")
