@@ -52,25 +52,36 @@ def _planar_box(rect: tuple[float, float, float, float]) -> tuple[list[float], l
     return [x_lo, y_lo, lo[2]], [x_hi, y_hi, hi[2]]
 
 
-def build(dt: float = 0.3, substeps: int = 10) -> Model:
+def build(dt: float = 0.3, substeps: int = 10, disturbance: float = 0.0) -> Model:
     """The SCOTS vehicle.
 
     Args:
         dt: sampling time tau (s), 0.3 in SCOTS.
         substeps: RK4 steps per sampling time, 10 in SCOTS.
+        disturbance: if positive, a bounded additive disturbance w on the three state
+            derivatives, |w_i| <= disturbance, held over each sampling period (SCOTS's vehicle
+            example has none; 0.05 is the disturbed variant of docs/results.md).
     """
+    if not (isinstance(disturbance, (int, float)) and 0 <= disturbance < float("inf")):
+        raise ValueError(f"disturbance must be a finite number >= 0, got {disturbance!r}")
     x = ca.SX.sym("x", 3)
     u = ca.SX.sym("u", 2)
     alpha = ca.atan(ca.tan(u[1]) / 2)
     rhs = ca.vertcat(u[0] * ca.cos(alpha + x[2]) / ca.cos(alpha),
                      u[0] * ca.sin(alpha + x[2]) / ca.cos(alpha),
                      u[0] * ca.tan(u[1]))
+    disturbed = {}
+    if disturbance > 0:
+        w = ca.SX.sym("w", 3)
+        rhs = rhs + w
+        disturbed = dict(w=w, disturbance_bounds=([-disturbance] * 3, [disturbance] * 3),
+                         disturbance_names=("w_x [m/s]", "w_y [m/s]", "w_heading [rad/s]"))
     return Model(x, u, rhs, state_bounds=STATE_BOUNDS, input_bounds=INPUT_BOUNDS,
                  reward=-1.0, goal=_planar_box(TARGET),
                  avoid=[_planar_box(h) for h in OBSTACLES],
                  dt=dt, substeps=substeps, name="scots_vehicle",
                  state_names=("x [m]", "y [m]", "heading [rad]"),
-                 input_names=("speed [m/s]", "steering [rad]"))
+                 input_names=("speed [m/s]", "steering [rad]"), **disturbed)
 
 
 def kept_transitions(abst: Abstraction) -> int:

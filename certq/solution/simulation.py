@@ -2,14 +2,16 @@
 
 Each state is classified as in docs/abstraction.md before an input is applied: in the state box
 and an avoid box (stop, ``entered_avoid``), in the goal (stop, ``reached_goal``), outside the
-box or not a real point (stop, ``left_box``); otherwise the controller's input is applied.
-A run also stops after ``steps`` inputs. Many starts run together, vectorised over the batch.
+box or not a real point (stop, ``left_box``); otherwise the controller's input is applied,
+with the step's disturbance for a disturbed model (the box's centre unless ``disturbance`` says
+otherwise). A run also stops after ``steps`` inputs. Many starts run together, vectorised over
+the batch.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Union
 
 import numpy as np
 
@@ -28,6 +30,7 @@ class Trajectory:
     steps_to_goal: int | None  # T when the goal was reached
     left_box: bool
     entered_avoid: bool
+    disturbances: np.ndarray | None = None  # (T, p) the w of each step
 
 
 @dataclass(frozen=True)
@@ -41,6 +44,7 @@ class BatchTrajectory:
     reached_goal: np.ndarray  # (N,) bool
     left_box: np.ndarray
     entered_avoid: np.ndarray
+    disturbances: np.ndarray | None = None  # (steps, N, p)
 
     @property
     def steps_to_goal(self) -> np.ndarray:
@@ -60,25 +64,87 @@ class BatchTrajectory:
         reached = bool(self.reached_goal[i])
         return Trajectory(self.states[:t + 1, i].copy(), self.inputs[:t, i].copy(),
                           self.rewards[:t, i].copy(), reached, t if reached else None,
-                          bool(self.left_box[i]), bool(self.entered_avoid[i]))
+                          bool(self.left_box[i]), bool(self.entered_avoid[i]),
+                          None if self.disturbances is None
+                          else self.disturbances[:t, i].copy())
+
+
+Disturbance = Union[None, str, np.ndarray, Callable[[int, np.ndarray], np.ndarray]]
+"""What ``simulate`` feeds a disturbed model at each step: see :func:`simulate`."""
 
 
 def simulate(model: Model, controller: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
-             steps: int = 200) -> Trajectory | BatchTrajectory:
+             steps: int = 200, *, disturbance: Disturbance = None,
+             seed: int | None = None) -> Trajectory | BatchTrajectory:
     """Run the true model from ``x0`` under ``controller`` (states (N, n) -> inputs (N, m)).
 
     ``x0`` of shape (n,) gives a :class:`Trajectory`; (N, n) gives a :class:`BatchTrajectory`
     of N runs simulated together (``batch[i]`` is the i-th as a Trajectory).
+
+    For a model with disturbances, ``disturbance`` is ``None`` (the centre of the box: the
+    nominal plant), ``"random"`` (uniform in the box, independently per step and run, from
+    ``numpy.random.default_rng(seed)``), an array of shape (steps, p) (the same sequence for
+    every run) or (steps, N, p), or a strategy ``disturbance(t, states) -> (len(states), p)``.
+    Every disturbance must lie in the box; the runs record them.
     """
     check_instance(model, Model, "model")
     steps = check_count(steps, "steps", 0)
     x0 = np.asarray(x0, float)
     if x0.ndim not in (1, 2) or x0.shape[-1] != model.n:
         raise ValueError(f"x0 must have shape ({model.n},) or (N, {model.n}), got {x0.shape}")
-    X = x0.reshape(-1, model.n)
+    nature = _nature(model, disturbance, seed, steps, len(x0.reshape(-1, model.n)))
+    batch = _run(model, controller, x0.reshape(-1, model.n), steps, nature)
+    return batch[0] if x0.ndim == 1 else batch
+
+
+def _nature(model: Model, disturbance: Disturbance, seed: int | None, steps: int,
+            runs: int) -> Callable[[int, np.ndarray, np.ndarray], np.ndarray]:
+    """The disturbances of step t for the runs ``active`` at states x, checked against the box."""
+    lo, hi = model.disturbance_bounds
+    if model.p == 0:
+        if disturbance is not None:
+            raise ValueError("disturbance: the model has no disturbances (no w)")
+        return lambda t, active, x: np.zeros((len(x), 0))
+    if disturbance is None:
+        return lambda t, active, x: np.broadcast_to(model.disturbance_centre, (len(x), model.p))
+    if isinstance(disturbance, str):
+        if disturbance != "random":
+            raise ValueError(f"disturbance must be None, 'random', an array or a function, "
+                             f"got {disturbance!r}")
+        rng = np.random.default_rng(seed)
+        return lambda t, active, x: np.minimum(lo + rng.random((len(x), model.p)) * (hi - lo),
+                                               hi)
+    if callable(disturbance):
+        return lambda t, active, x: _in_box(
+            np.asarray(disturbance(t, x), float).reshape(len(x), model.p), lo, hi,
+            f"disturbance(t={t}, states)")
+    seq = np.asarray(disturbance, float)
+    if seq.shape == (steps, model.p):
+        seq = np.broadcast_to(seq[:, None], (steps, runs, model.p))
+    if seq.shape != (steps, runs, model.p):
+        raise ValueError(f"disturbance must have shape ({steps}, {model.p}) or "
+                         f"({steps}, {runs}, {model.p}), got {seq.shape}")
+    _in_box(seq.reshape(-1, model.p), lo, hi, "disturbance")
+    return lambda t, active, x: seq[t, active]
+
+
+def _in_box(W: np.ndarray, lo: np.ndarray, hi: np.ndarray, what: str) -> np.ndarray:
+    """W itself, once every row is checked to lie in the disturbance box."""
+    bad = ~np.all((W >= lo) & (W <= hi), axis=1)
+    if bad.any():
+        raise ValueError(f"{what}: {W[bad][0].tolist()} lies outside the disturbance box "
+                         f"[{lo.tolist()}, {hi.tolist()}]")
+    return W
+
+
+def _run(model: Model, controller: Callable[[np.ndarray], np.ndarray], X: np.ndarray,
+         steps: int, nature: Callable[[int, np.ndarray, np.ndarray], np.ndarray]
+         ) -> BatchTrajectory:
+    """The closed loops of the starts X side by side."""
     N = len(X)
     states = np.full((steps + 1, N, model.n), np.nan)
     inputs = np.full((steps, N, model.m), np.nan)
+    disturbances = np.full((steps, N, model.p), np.nan)
     rewards = np.full((steps, N), np.nan)
     lengths = np.zeros(N, np.int64)
     goal = np.zeros(N, bool)
@@ -100,9 +166,11 @@ def simulate(model: Model, controller: Callable[[np.ndarray], np.ndarray], x0: n
         if t == steps or active.size == 0:
             break
         u = np.asarray(controller(x), float).reshape(len(x), model.m)
+        w = nature(t, active, x)
         inputs[t, active] = u
-        rewards[t, active] = model.reward_at(x, u)
-        states[t + 1, active] = model.step(x, u)
+        disturbances[t, active] = w
+        rewards[t, active] = model.reward_at(x, u, w if model.p else None)
+        states[t + 1, active] = model.step(x, u, w if model.p else None)
         lengths[active] += 1
-    batch = BatchTrajectory(states, inputs, rewards, lengths, goal, left, avoid)
-    return batch[0] if x0.ndim == 1 else batch
+    return BatchTrajectory(states, inputs, rewards, lengths, goal, left, avoid,
+                           disturbances if model.p else None)
