@@ -22,6 +22,10 @@ GOAL = -2
 """Successor id for 'in the goal, beyond the state box'."""
 
 
+MAX_CELLS = 1 << 40
+"""More cells than any machine can hold (10^12): a grid beyond it is refused by name."""
+
+
 def _counts(lo: np.ndarray, hi: np.ndarray, counts: object, widths: object, what: str,
             count_name: str, width_name: str) -> np.ndarray:
     if (counts is None) == (widths is None):
@@ -33,14 +37,25 @@ def _counts(lo: np.ndarray, hi: np.ndarray, counts: object, widths: object, what
             c = np.full(dim, c.item())
         if c.shape != (dim,) or c.dtype.kind not in "iu" or np.any(c < 1):
             raise ValueError(f"{count_name} must be {dim} positive integers, got {counts!r}")
-        return c.astype(np.int64)
+        return _at_most_max(c.tolist(), what, count_name, counts)
     w = np.atleast_1d(np.asarray(widths, dtype=float))
     if w.size == 1 and dim > 1:
         w = np.full(dim, w.item())
     if w.shape != (dim,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
         raise ValueError(f"{width_name} must be {dim} positive finite widths, got {widths!r}")
     # The widest cells that fit a whole number of times and are no wider than asked.
-    return np.array([max(1, math.ceil((h - l) / x - 1e-9)) for l, h, x in zip(lo, hi, w)])
+    wanted = [max(1, (h - l) / x) for l, h, x in zip(lo, hi, w)]
+    if math.prod(wanted) > MAX_CELLS:
+        return _at_most_max([math.inf], what, width_name, widths)
+    return _at_most_max([max(1, math.ceil(c - 1e-9)) for c in wanted], what, width_name, widths)
+
+
+def _at_most_max(counts: list, what: str, name: str, given: object) -> np.ndarray:
+    """The counts as int64, refused when their product exceeds MAX_CELLS."""
+    if math.prod(counts) > MAX_CELLS:
+        raise ValueError(f"{name}={given!r} asks for more than {MAX_CELLS:.3g} cells in the "
+                         f"{what}; no machine holds that many")
+    return np.array(counts, dtype=np.int64)
 
 
 def _edges(lo: float, hi: float, count: int) -> np.ndarray:
