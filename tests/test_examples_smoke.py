@@ -27,6 +27,9 @@ CASES = {
                         ["claims_theorem5.md", "claims_finer_grids.csv"]),
     "scots_vehicle.py": (["--cells-scale", "0.3", "--methods", "interval"],
                          ["scots_vehicle.md", "scots_vehicle.csv"]),
+    "scots_vehicle_disturbed.py": (["--cells-scale", "0.3", "--disturbances", "0", "0.05",
+                                    "--runs", "20"],
+                                   ["scots_vehicle_disturbed.md", "scots_vehicle_disturbed.png"]),
 }
 
 
