@@ -66,7 +66,7 @@ def closed_loop(abst: certq.Abstraction, steps: np.ndarray, controller: object, 
     ok = made = 0
     for nature in strategies:
         batch = certq.simulate(model, controller, x0, steps=horizon, disturbance=nature,
-                               seed=seed)
+                               seed=seed if isinstance(nature, str) else None)
         ok += int(np.sum(batch.reached_goal & (batch.lengths <= steps[cells])))
         made += runs
     return ok, made

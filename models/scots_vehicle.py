@@ -62,7 +62,8 @@ def build(dt: float = 0.3, substeps: int = 10, disturbance: float = 0.0) -> Mode
             derivatives, |w_i| <= disturbance, held over each sampling period (SCOTS's vehicle
             example has none; 0.05 is the disturbed variant of docs/results.md).
     """
-    if not (isinstance(disturbance, (int, float)) and 0 <= disturbance < float("inf")):
+    if isinstance(disturbance, bool) or not isinstance(disturbance, (int, float)) \
+            or not 0 <= disturbance < float("inf"):
         raise ValueError(f"disturbance must be a finite number >= 0, got {disturbance!r}")
     x = ca.SX.sym("x", 3)
     u = ca.SX.sym("u", 2)

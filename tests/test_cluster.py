@@ -107,7 +107,8 @@ def test_a_build_larger_than_any_worker_memory_limit_finishes(client) -> None:
     assert max(peaks.values()) < WORKER_MEMORY
     # The rows at both ends, built in this process by the numpy backend's code.
     builder = Builder(model, abst.grid, abst.inputs, "lipschitz",
-                      (*abst.lipschitz, abst.info["eta"], abst.info["mu"]))
+                      (*abst.lipschitz, 0.0, abst.info["eta"], abst.info["mu"],
+                       abst.info["omega"]))
     rows, row_cells = abst.grid.shape[0], builder.row_cells
     for start, stop in ((0, 3), (rows - 3, rows)):
         piece = builder.rows(start, stop, abst.terminal[start * row_cells:stop * row_cells])

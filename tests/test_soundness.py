@@ -114,8 +114,10 @@ def stored(keys: np.ndarray, width: int, pair: np.ndarray, index: np.ndarray) ->
     return keys[i] == q if keys.size else np.zeros(q.shape, bool)
 
 
-def check(model: Model, abst: Abstraction, X: np.ndarray, U: np.ndarray) -> tuple[int, str]:
-    """Check the samples (X, U) against every pair holding them.
+def check(model: Model, abst: Abstraction, X: np.ndarray, U: np.ndarray,
+          W: np.ndarray | None = None) -> tuple[int, str]:
+    """Check the samples (X, U), with the disturbances W of a disturbed model (None: the
+    box's centre), against every pair holding them.
 
     Returns the number of samples held by some non-terminal pair, and a description of the
     first misses ('' if none).
@@ -130,7 +132,7 @@ def check(model: Model, abst: Abstraction, X: np.ndarray, U: np.ndarray) -> tupl
     rs, s = rs[~terminal[s]], s[~terminal[s]]
     ru, a = holders(U, abst.input_of, abst.input_bounds)
     rows, s, a = join(rs, s, ru, a, len(X))
-    Y = model.step(X, U)
+    Y = model.step(X, U, W)
     in_box = np.all((Y >= s_lo) & (Y <= s_hi), axis=1)
     target = np.where(in_box, abst.cell_of(Y), abst.n_cells)[rows]
     beyond_in_goal = (~in_box & model.in_goal(Y))[rows]
@@ -138,14 +140,15 @@ def check(model: Model, abst: Abstraction, X: np.ndarray, U: np.ndarray) -> tupl
     keys, width = relation_keys(abst), abst.n_cells + 2
     ok = stored(keys, width, pair, target) | \
         (beyond_in_goal & stored(keys, width, pair, abst.n_cells + 1))
-    g = model.reward_at(X, U)[rows]
+    g = model.reward_at(X, U, W)[rows]
     g_lo, g_hi = abst.g_low[s, a], abst.g_high[s, a]
     g_ok = np.where(np.isnan(g), (g_lo == -np.inf) & (g_hi == np.inf), (g_lo <= g) & (g <= g_hi))
     bad = np.flatnonzero(~ok | ~g_ok)
     lines = [f"{bad.size} misses of {rows.size} checks ({abst!r}); first ones:"] if bad.size else []
     for k in bad[:5]:
         r = rows[k]
-        lines.append(f"  xi={X[r].tolist()} v={U[r].tolist()} f={Y[r].tolist()} "
+        w = "" if W is None else f" w={W[r].tolist()}"
+        lines.append(f"  xi={X[r].tolist()} v={U[r].tolist()}{w} f={Y[r].tolist()} "
                      f"g={g[k]!r} in [{g_lo[k]!r}, {g_hi[k]!r}] cell={s[k]} "
                      f"{[b.tolist() for b in abst.cell_bounds(s[k])]} input={a[k]} "
                      f"successors={abst.successors(s[k], a[k]).tolist()[:24]}")

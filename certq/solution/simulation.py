@@ -101,6 +101,8 @@ def _nature(model: Model, disturbance: Disturbance, seed: int | None, steps: int
             runs: int) -> Callable[[int, np.ndarray, np.ndarray], np.ndarray]:
     """The disturbances of step t for the runs ``active`` at states x, checked against the box."""
     lo, hi = model.disturbance_bounds
+    if seed is not None and not (isinstance(disturbance, str) and disturbance == "random"):
+        raise ValueError("seed is used only with disturbance='random'")
     if model.p == 0:
         if disturbance is not None:
             raise ValueError("disturbance: the model has no disturbances (no w)")
@@ -115,9 +117,9 @@ def _nature(model: Model, disturbance: Disturbance, seed: int | None, steps: int
         return lambda t, active, x: np.minimum(lo + rng.random((len(x), model.p)) * (hi - lo),
                                                hi)
     if callable(disturbance):
-        return lambda t, active, x: _in_box(
-            np.asarray(disturbance(t, x), float).reshape(len(x), model.p), lo, hi,
-            f"disturbance(t={t}, states)")
+        return lambda t, active, x: _in_box(_strategy_output(disturbance(t, x), len(x), model.p,
+                                                             t), lo, hi,
+                                            f"disturbance(t={t}, states)")
     seq = np.asarray(disturbance, float)
     if seq.shape == (steps, model.p):
         seq = np.broadcast_to(seq[:, None], (steps, runs, model.p))
@@ -126,6 +128,15 @@ def _nature(model: Model, disturbance: Disturbance, seed: int | None, steps: int
                          f"({steps}, {runs}, {model.p}), got {seq.shape}")
     _in_box(seq.reshape(-1, model.p), lo, hi, "disturbance")
     return lambda t, active, x: seq[t, active]
+
+
+def _strategy_output(W: object, states: int, p: int, t: int) -> np.ndarray:
+    """What a strategy returned, as a (states, p) array: exactly that shape, or refused."""
+    W = np.asarray(W, float)
+    if W.shape != (states, p) and not (p == 1 and W.shape == (states,)):
+        raise ValueError(f"disturbance(t={t}, states) must return shape ({states}, {p}) for "
+                         f"{states} states, got {W.shape}")
+    return W.reshape(states, p)
 
 
 def _in_box(W: np.ndarray, lo: np.ndarray, hi: np.ndarray, what: str) -> np.ndarray:
