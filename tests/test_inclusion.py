@@ -1,15 +1,20 @@
-"""Soundness of certq.inclusion against mpmath at 60 digits.
+"""Soundness of certq.inclusion against mpmath at 60 digits, and against CasADi's float
+evaluation of the same tape.
 
 Every supported CasADi operation is put on a tape and evaluated over hypothesis boxes (tiny,
 degenerate, at rounding edges and domain edges); points inside each box are evaluated exactly
 and must lie in the enclosure, points outside an operation's domain must raise ``undefined``
-and discontinuities inside a box must raise ``jump``. Random expression trees, the if_else
-fusion, grid evaluation and the differentiable form (with mpmath derivatives) follow.
+and discontinuities inside a box must raise ``jump``. The float value of the tape at each
+point (its ends -0.0 and +-inf included) must lie in the enclosure too, or be NaN where
+``undefined`` is raised. Random expression trees, partial operations feeding every other one,
+the if_else fusion, grid evaluation and the differentiable form (with mpmath derivatives)
+follow.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import re
 from dataclasses import dataclass
 from functools import lru_cache
@@ -127,8 +132,30 @@ def _step_jump(fn: Callable[[float], float]) -> Pred:
 
 
 def _atan2_jump(y: Box, x: Box) -> bool:
-    cut = x[0] < 0 and y[0] < 0 <= y[1]
+    """The cut holds y = 0 (a float y = -0.0 there has angle -pi), and every angle meets at the
+    origin."""
+    cut = x[0] < 0 and y[0] <= 0 <= y[1]
     return cut or (_has_zero(x) and _has_zero(y))
+
+
+# ------------------------------------------- where the float operation may be NaN
+def _infinite(b: Box) -> bool:
+    return b[0] == -INF or b[1] == INF
+
+
+def _sum_nan(a: Box, b: Box) -> bool:
+    """inf + -inf."""
+    return (a[1] == INF and b[0] == -INF) or (a[0] == -INF and b[1] == INF)
+
+
+def _difference_nan(a: Box, b: Box) -> bool:
+    """inf - inf."""
+    return (a[1] == INF and b[1] == INF) or (a[0] == -INF and b[0] == -INF)
+
+
+def _product_nan(a: Box, b: Box) -> bool:
+    """0 * inf."""
+    return (_has_zero(a) and _infinite(b)) or (_has_zero(b) and _infinite(a))
 
 
 def _holds_pole(a: Box) -> bool:
@@ -151,8 +178,9 @@ class Op:
 
     ``exact`` returns None outside the domain; ``escapes(*boxes)`` tells exactly whether a box
     leaves the domain and ``jumps(*boxes)`` whether it holds a discontinuity. ``tight_flags``
-    says that ``undefined`` is raised on exactly the escaping boxes (not only on a superset).
-    ``operation`` is the registered operation that ``build`` puts on the tape.
+    says that ``undefined`` is raised on exactly the escaping boxes and those on which
+    ``float_nan`` says the float operation may be NaN (not only on a superset). ``operation``
+    is the registered operation that ``build`` puts on the tape.
     """
 
     name: str
@@ -164,6 +192,7 @@ class Op:
     scale: tuple[float, ...]
     escapes: Pred | None = None
     jumps: Pred | None = None
+    float_nan: Pred | None = None
     tight_flags: bool = True
     unbounded: bool = False
     related: bool = False
@@ -204,14 +233,17 @@ def _constpow(c: float) -> Op:
 
 OPS: dict[str, Op] = {o.name: o for o in [
     _op("add", 2, lambda x, y: x + y, lambda x, y: x + y,
-        special(0.0, MAX, -MAX, 1.0), MAX, unbounded=True, related=True),
+        special(0.0, MAX, -MAX, 1.0), MAX, unbounded=True, related=True, float_nan=_sum_nan),
     _op("sub", 2, lambda x, y: x - y, lambda x, y: x - y,
-        special(0.0, MAX, -MAX, 1.0), MAX, unbounded=True, related=True),
+        special(0.0, MAX, -MAX, 1.0), MAX, unbounded=True, related=True,
+        float_nan=_difference_nan),
     _op("mul", 2, lambda x, y: x * y, lambda x, y: x * y,
-        special(0.0, -0.0, 1e154, -1e154, 1e-160, MAX), 1e200, unbounded=True),
+        special(0.0, -0.0, 1e154, -1e154, 1e-160, MAX), 1e200, unbounded=True,
+        float_nan=_product_nan),
     _op("div", 2, lambda x, y: x / y, lambda x, y: _where(y != 0, lambda: x / y),
         (special(0.0, 1.0, 1e300), special(0.0, -0.0, 1e-300, 1e300)), (1e300, 10.0),
-        escapes=lambda x, y: _has_zero(y), unbounded=True, related=True),
+        escapes=lambda x, y: _has_zero(y), unbounded=True, related=True,
+        float_nan=lambda x, y: _infinite(x) and _infinite(y)),
     _op("neg", 1, lambda x: -x, lambda x: -x, _ZERO, MAX, unbounded=True),
     _op("sq", 1, lambda x: x**2, lambda x: x * x,
         special(0.0, 1e154, -1e154, 1e-162, -1e-162), 1e200, unbounded=True),
@@ -234,8 +266,8 @@ OPS: dict[str, Op] = {o.name: o for o in [
         special(0.0, 1.0, 5e-324, 2.2e-308, MAX), MAX, escapes=lambda a: a[0] <= 0),
     _op("log1p", 1, ca.log1p, lambda x: _where(x > -1, lambda: mp.log1p(x)),
         special(-1.0, 0.0, 1e-300, -0.5), 1e300, escapes=lambda a: a[0] <= -1),
-    _op("sin", 1, ca.sin, mp.sin, _TRIG, 1e6),
-    _op("cos", 1, ca.cos, mp.cos, _TRIG, 1e6),
+    _op("sin", 1, ca.sin, mp.sin, _TRIG, 1e6, float_nan=_infinite),
+    _op("cos", 1, ca.cos, mp.cos, _TRIG, 1e6, float_nan=_infinite),
     _op("tan", 1, ca.tan, _tan, _TRIG, 1e6, escapes=_holds_pole, tight_flags=False),
     _op("asin", 1, ca.asin, lambda x: _where(abs(x) <= 1, lambda: mp.asin(x)),
         special(1.0, -1.0, 0.0), 2.0, escapes=lambda a: a[0] < -1 or a[1] > 1),
@@ -372,6 +404,28 @@ def combos(per_var: list[list[float]], rng: np.random.Generator, extra: int) -> 
     return list(dict.fromkeys(corners + picks))
 
 
+def float_points(box: Box, rng: np.random.Generator) -> list[float]:
+    """:func:`box_points` and, for the float evaluation, the ends as they are (+-inf) and both
+    zeros where an end is zero (a zero bound admits -0.0 and +0.0)."""
+    pts = box_points(box, rng) + [box[0], box[1]]
+    if 0.0 in (box[0], box[1]):
+        pts += [0.0, -0.0]
+    return pts
+
+
+def check_float(fn: IntervalFunction, b: Bound, per_var: list[list[float]],
+                rng: np.random.Generator, extra: int, where: object) -> None:
+    """CasADi's float evaluation of the tape at the points: in [lo, hi], or NaN where
+    ``undefined`` is raised (b holds one box)."""
+    lo, hi, undefined = float(b.lo), float(b.hi), bool(b.undefined)
+    for p in combos(per_var, rng, extra):
+        v = float(fn.function(*p))
+        if np.isnan(v):
+            assert undefined, (where, "float NaN at", p)
+        else:
+            assert lo <= v <= hi, (where, "float value", v, "at", p, lo, hi)
+
+
 def _related(draw, first: Box, own: st.SearchStrategy) -> Box:
     """A second box equal to, touching or inside the first one (comparisons decide there)."""
     how = draw(st.sampled_from(("own", "own", "same", "at_lo", "at_hi", "touch")))
@@ -393,9 +447,11 @@ def _mp(v: float) -> mp.mpf:
 
 def check_box(op: Op, box_list: list[Box], rng: np.random.Generator,
               backend: str = "numpy") -> None:
-    """Evaluate op over the boxes; check enclosure, undefined and jump against exact values."""
+    """Evaluate op over the boxes; check enclosure, undefined and jump against exact values,
+    and the enclosure of the float evaluation."""
     args = [(np.float64(lo), np.float64(hi)) for lo, hi in box_list]
-    (b,) = _FUNCTIONS[(backend, op.name)](args)
+    fn = _FUNCTIONS[(backend, op.name)]
+    (b,) = fn(args)
     lo, hi, jump, undefined = float(b.lo), float(b.hi), bool(b.jump), bool(b.undefined)
     where = f"{op.name} on {box_list}: [{lo!r}, {hi!r}] jump={jump} undefined={undefined}"
     pts = combos([box_points(bx, rng) for bx in box_list], rng, 3 * op.arity)
@@ -405,9 +461,12 @@ def check_box(op: Op, box_list: list[Box], rng: np.random.Generator,
             assert undefined, f"{where}: {p} is outside the domain"
         else:
             assert mp.mpf(lo) <= exact <= mp.mpf(hi), f"{where}: misses {p} -> {exact}"
+    check_float(fn, b, [float_points(bx, rng) for bx in box_list], rng, 3 * op.arity, where)
     escapes = op.escapes(*box_list) if op.escapes else False
     if escapes:
         assert undefined, f"{where}: the box leaves the domain"
+    elif op.float_nan and op.float_nan(*box_list):
+        assert undefined, f"{where}: the float operation may be NaN"
     elif op.tight_flags:
         assert not undefined, f"{where}: the box lies in the domain"
     assert jump == (op.jumps(*box_list) if op.jumps else False), where
@@ -518,14 +577,40 @@ def test_every_c_rule_is_defined() -> None:
 
 
 def test_a_record_without_its_rules_is_refused() -> None:
-    """A registered operation must bring a numpy rule of its arity and a C rule."""
-    fmin = OPERATIONS[code("fmin")]
+    """A registered operation must bring a numpy rule of its arity and a C rule; one whose
+    float evaluation makes or drops NaN marks it, so its rule takes flags."""
+    fmin, neg = OPERATIONS[code("fmin")], OPERATIONS[code("neg")]
     with pytest.raises(TypeError, match="without a C rule"):
         dataclasses.replace(fmin, c_rule=None)
     with pytest.raises(TypeError, match="without a numpy rule"):
         dataclasses.replace(fmin, rule=None)
-    with pytest.raises(TypeError, match="takes 2 arguments, not 2 operands and flags"):
-        dataclasses.replace(fmin, flagged=True)
+    with pytest.raises(TypeError, match="takes 1 arguments, not 1 operands and flags"):
+        dataclasses.replace(neg, flagged=True)
+    for fact in ("nan_at_inf", "drops_nan"):
+        with pytest.raises(TypeError, match="marks float NaNs takes flags"):
+            dataclasses.replace(neg, **{fact: True})
+
+
+_FLOAT_SPECIALS = (-INF, -2.5, -1.0, -0.5, -0.0, 0.0, 0.5, 1.0, 2.5, INF)
+
+
+@pytest.mark.parametrize("name", sorted(OPS))
+def test_the_registry_knows_where_floats_make_or_drop_nan(name: str) -> None:
+    """CasADi's float evaluation of each tape at every combination of special operands (NaN
+    among them): a NaN from numbers needs an operation that is partial or NaN at infinity, a
+    number from a NaN one that drops NaN (whose rule then reads Flags.nan)."""
+    fn = _FUNCTIONS[("numpy", name)]
+    ops = [OPERATIONS[n.op] for k, n in enumerate(fn.tape.nodes)
+           if fn.tape.live[k] and not OPERATIONS[n.op].structural]
+    points = np.array(list(itertools.product(_FLOAT_SPECIALS + (np.nan,),
+                                             repeat=OPS[name].arity))).T
+    values = np.asarray(fn.function(*points), float).reshape(-1)
+    fed_nan = np.isnan(points).any(axis=0)
+    if (fed_nan & ~np.isnan(values)).any():
+        assert any(o.drops_nan for o in ops), points[:, fed_nan & ~np.isnan(values)].T[:3]
+    if (~fed_nan & np.isnan(values)).any():
+        assert any(o.partial or o.nan_at_inf for o in ops), \
+            points[:, ~fed_nan & np.isnan(values)].T[:3]
 
 
 @pytest.mark.parametrize("name", sorted(OPS))
@@ -643,7 +728,7 @@ def test_untaken_branch_flags_do_not_count() -> None:
 _PARTIAL = {"log": (0.0,), "log1p": (-1.0,), "sqrt": (0.0,), "asin": (-1.0, 1.0),
             "acos": (-1.0, 1.0), "acosh": (1.0,), "atanh": (-1.0, 1.0), "inv": (0.0,),
             "constpow_2.5": (0.0,), "constpow_-1.5": (0.0,)}  # edges of their domains
-_CONSUMERS = sorted(n for n, o in OPS.items() if o.arity == 2)
+_CONSUMERS = sorted(OPS)  # every operation, fed at each of its operands
 
 
 @st.composite
@@ -655,40 +740,48 @@ def edge_boxes(draw, edges: tuple[float, ...]) -> Box:
 
 
 @lru_cache(maxsize=None)
-def _feed_function(inner: str, outer: str, left: bool) -> tuple[IntervalFunction, bool]:
-    """outer(inner(x), y) (or outer(y, inner(x))), and whether the tape holds both operations:
-    CasADi may simplify (y / (1 / x) is x * y), and flags are only checked on a literal tape."""
+def _feed_function(inner: str, outer: str, at: int) -> tuple[IntervalFunction, bool]:
+    """outer with inner(x) as operand ``at`` and y as the others (outer(inner(x), y),
+    outer(y, inner(x)), ...), and whether the tape holds both operations: CasADi may simplify
+    (y / (1 / x) is x * y), and flags are only checked on a literal tape."""
     x, y = ca.SX.sym("x"), ca.SX.sym("y")
-    inside = OPS[inner].build(x)
-    expr = OPS[outer].build(*((inside, y) if left else (y, inside)))
+    operands = [y] * OPS[outer].arity
+    operands[at] = OPS[inner].build(x)
+    expr = OPS[outer].build(*operands)
     literal = {OPS[inner].opcode, OPS[outer].opcode} <= tape_ops(expr, ca.vertcat(x, y))
     return IntervalFunction(ca.Function("feed", [x, y], [expr])), literal
 
 
 def _run_feed(outer_name: str, data) -> None:
     """outer(inner(x), y) with x at inner's domain edge: the defined part of inner (which may
-    reach +-inf) must survive outer, whatever NaN or infinite bounds inner produced."""
+    reach +-inf) must survive outer, whatever NaN or infinite bounds inner produced; and where
+    inner's float value is NaN, outer's float value (which may drop the NaN: C's fmin, a
+    comparison, a NaN condition) must lie in the enclosure or be NaN on an undefined box."""
     name = data.draw(st.sampled_from(sorted(_PARTIAL)))
     inner, outer = OPS[name], OPS[outer_name]
-    left = data.draw(st.booleans())
-    fn, literal = _feed_function(name, outer_name, left)
+    at = data.draw(st.integers(0, outer.arity - 1))
+    fn, literal = _feed_function(name, outer_name, at)
     bx, by = data.draw(edge_boxes(_PARTIAL[name])), data.draw(boxes(_ZERO, 4.0, unbounded=True))
     rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
     (b,) = fn([(np.float64(bx[0]), np.float64(bx[1])), (np.float64(by[0]), np.float64(by[1]))])
-    where = (name, outer_name, left, bx, by, b)
-    # if_else_zero(y, inner(x)) does not use inner(x) where y = 0
-    used = _may_be_nonzero(by) or left or outer_name != "if_else_zero"
+    where = (name, outer_name, at, bx, by, b)
+    # a branch of if_else(y, a, b) counts only where y lets it be taken
+    used = at == 0 or not outer_name.startswith("if_else") or \
+        (_may_be_nonzero(by) if at == 1 else _may_be_zero(by))
     if inner.escapes(bx) and literal and used:
         assert b.undefined, where
     for px, py in combos([box_points(bx, rng), box_points(by, rng)], rng, 6):
         u = inner.exact(_mp(px))
         if u is None:
             continue
-        v = outer.exact(*((u, _mp(py)) if left else (_mp(py), u)))
+        operands = [_mp(py)] * outer.arity
+        operands[at] = u
+        v = outer.exact(*operands)
         if v is None:
             assert b.undefined or not literal, (where, px, py)
         else:
             assert mp.mpf(float(b.lo)) <= v <= mp.mpf(float(b.hi)), (where, px, py, v)
+    check_float(fn, b, [float_points(bx, rng), float_points(by, rng)], rng, 6, where)
 
 
 @pytest.mark.parametrize("outer", _CONSUMERS)
@@ -807,6 +900,7 @@ def _run_tree(data, n_vars: int) -> None:
         except _Skip:
             continue
         assert mp.mpf(float(b.lo)) <= v <= mp.mpf(float(b.hi)), (t, box_list, p, v, b)
+    check_float(fn, b, [float_points(bx, rng) for bx in box_list], rng, 6, (t, box_list))
 
 
 @pytest.mark.parametrize("n_vars", [2, 3])
@@ -1116,9 +1210,42 @@ def test_compiled_agrees_bit_for_bit(name: str, data) -> None:
     assert _same(c, n, (len(box_lists),)), name
 
 
+_ENDS = np.array([-INF, -MAX, -2.0, -1.0, -0.5, -5e-324, -0.0, 0.0, 5e-324, 0.5, 1.0, 2.0, MAX,
+                  INF])
+
+
+def _floor_sqrt(x: ca.SX) -> ca.SX:
+    return ca.floor(ca.sqrt(x))
+
+
+def _end_boxes(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """n boxes with ends at zeros of both signs, infinities and small numbers."""
+    ends = np.sort(rng.choice(_ENDS, (2, n)), axis=0)
+    return ends[0], ends[1]
+
+
+@needs_c
+@pytest.mark.parametrize("name", _IEEE_OPS)
+def test_compiled_agrees_with_operands_that_may_be_nan(name: str) -> None:
+    """Each operand in turn may be NaN (undefined), the others are y: sqrt(x), or floor(sqrt(x))
+    whose bounds may be exactly [0, 0]. The compiled rules read which operands may be NaN as
+    numpy's do (Flags.nan), bit for bit."""
+    rng = np.random.default_rng(5)
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    for at, source in itertools.product(range(OPS[name].arity), (ca.sqrt, _floor_sqrt)):
+        operands = [y] * OPS[name].arity
+        operands[at] = source(x)
+        tape = ca.Function("fed", [x, y], [OPS[name].build(*operands)])
+        args = [_end_boxes(rng, 300), _end_boxes(rng, 300)]
+        (c,) = IntervalFunction(tape, backend="c")(args)
+        (n,) = IntervalFunction(tape, backend="numpy")(args)
+        assert _same(c, n, (300,)), (name, at)
+
+
 def _run_tree_batch(data, n_vars: int) -> None:
-    """A random tree over 40 boxes per variable at once, compiled: enclosure at sampled points
-    of each box, and bit-for-bit agreement with numpy when the tree calls no libm function."""
+    """A random tree over 40 boxes per variable at once, compiled: enclosure of the exact and
+    the float values at sampled points of each box, and bit-for-bit agreement with numpy when
+    the tree calls no libm function."""
     t = data.draw(trees(data.draw(st.integers(1, 5)), n_vars))
     syms, folded = [ca.SX.sym(f"x{i}") for i in range(n_vars)], []
     tape = ca.Function("tree", syms, [to_sx(t, syms, folded)])
@@ -1126,19 +1253,23 @@ def _run_tree_batch(data, n_vars: int) -> None:
     box_lists = [[data.draw(tree_box()) for _ in range(n_vars)] for _ in range(40)]
     args = [(np.array([bl[i][0] for bl in box_lists]), np.array([bl[i][1] for bl in box_lists]))
             for i in range(n_vars)]
-    (c,) = IntervalFunction(tape, backend="c")(args)
+    compiled_fn = IntervalFunction(tape, backend="c")
+    (c,) = compiled_fn(args)
     (n,) = IntervalFunction(tape, backend="numpy")(args)
     if not (_tree_ops(t) - set(_IEEE_OPS)):
         assert _same(c, n, (len(box_lists),)), t
     rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
-    lo, hi = np.broadcast_to(c.lo, (40,)), np.broadcast_to(c.hi, (40,))
+    ends = [np.broadcast_to(getattr(c, f), (40,)) for f in ("lo", "hi", "jump", "undefined")]
     for k, bl in enumerate(box_lists):
+        lo, hi = ends[0][k], ends[1][k]
         for p in combos([box_points(bx, rng) for bx in bl], rng, 2):
             try:
                 v = to_mp(t, tuple(map(_mp, p)))
             except _Skip:
                 continue
-            assert mp.mpf(float(lo[k])) <= v <= mp.mpf(float(hi[k])), (t, bl, p, v)
+            assert mp.mpf(float(lo)) <= v <= mp.mpf(float(hi)), (t, bl, p, v)
+        check_float(compiled_fn, Bound(*(e[k] for e in ends)),
+                    [float_points(bx, rng) for bx in bl], rng, 2, (t, bl))
 
 
 def _tree_ops(t) -> set[str]:

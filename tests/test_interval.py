@@ -366,14 +366,19 @@ def test_power_cases() -> None:
 
 # ----------------------------------------------------------------------- atan2
 def test_atan2_cut_and_signed_zeros() -> None:
-    """y = 0 has angle pi on the negative x axis whatever the sign of the float zero; the
-    angle jumps only where y also reaches below 0, or at the origin."""
+    """A y whose bounds hold 0 is in the cut on the negative x axis: a float zero may be -0.0
+    (a cell edge at 0 holds both), and atan2(-0.0, x < 0) is -pi in IEEE arithmetic; the angle
+    also jumps at the origin, and nowhere else."""
     def at(y, x):
         f = iv.Flags()
         lo, hi = el.atan2(y, x, f)
         return float(lo), float(hi), bool(f.jump)
 
-    lo, hi, jump = at((-0.0, 1.0), (-2.0, -1.0))
+    assert np.arctan2(-0.0, -1.5) == -np.pi
+    for y in ((-0.0, 1.0), (0.0, 1.0), (0.0, 0.0)):
+        lo, hi, jump = at(y, (-2.0, -1.0))
+        assert jump and lo <= -3.14159 and hi >= float(mp.pi)
+    lo, hi, jump = at((1e-300, 1.0), (-2.0, -1.0))
     assert not jump and lo <= float(mp.atan2(1, -1)) and hi >= float(mp.pi) > lo > 2.3
     lo, hi, jump = at((-1.0, -0.0), (-2.0, -1.0))
     assert jump and lo <= -3.14159 and hi >= float(mp.pi)

@@ -98,7 +98,9 @@ class _Kernel:
         self.function.restype = None
 
     def _static_flags(self) -> None:
-        """Whether each node's jump and undefined flags can be set at all."""
+        """Whether each node's jump and undefined flags can be set at all: by its operation
+        (one that may jump, is partial, is NaN at infinity or marks a jump where it drops a
+        NaN operand) or by an operand's."""
         tape = self.tape
         may_j, may_u = [], []
         for k, node in enumerate(tape.nodes):
@@ -108,8 +110,10 @@ class _Kernel:
                 may_u.append(bool(np.any(u)))
             else:
                 op = OPERATIONS[node.op]
-                may_j.append(op.jumps or any(may_j[a] for a in node.args))
-                may_u.append(op.partial or any(may_u[a] for a in node.args))
+                nan_in = any(may_u[a] for a in node.args)
+                may_j.append(op.jumps or (op.drops_nan and nan_in) or
+                             any(may_j[a] for a in node.args))
+                may_u.append(op.partial or op.nan_at_inf or nan_in)
         self.may_j, self.may_u = may_j, may_u
 
     def _plan(self) -> None:
@@ -179,14 +183,16 @@ class _Kernel:
         if op.c_rule == "r_pow":  # integer exponents by cases, as the numpy rule takes them
             e = node.args[1]
             n = _integer_exponent(self.constants.get(e))
+            powi = f"{a[3]}, {b[3]}, &l{k}, &h{k}, &j{k}, &u{k});"
             if n is not None:
-                out.append(f"r_powi({a[0]}, {a[1]}, {n}, &l{k}, &h{k}, &u{k});")
+                out.append(f"r_powi({a[0]}, {a[1]}, {n}, {powi}")
                 return out
             if self.masks[e] == 0 and e not in self.constants:  # a scalar: numpy checks it
                 out.append(f"if ({b[0]} == {b[1]} && {b[0]} == floor({b[0]}) && "
-                           f"fabs({b[0]}) <= 64) r_powi({a[0]}, {a[1]}, (int){b[0]}, &l{k}, "
-                           f"&h{k}, &u{k}); else")
-        out.append(f"{op.c_rule}({a[0]}, {a[1]}, {b[0]}, {b[1]}, &l{k}, &h{k}, &j{k}, &u{k});")
+                           f"fabs({b[0]}) <= 64) r_powi({a[0]}, {a[1]}, (int){b[0]}, {powi} "
+                           f"else")
+        out.append(f"{op.c_rule}({a[0]}, {a[1]}, {b[0]}, {b[1]}, {a[3]}, {b[3]}, &l{k}, &h{k}, "
+                   f"&j{k}, &u{k});")
         return out
 
     def _store(self, k: int) -> list[str]:

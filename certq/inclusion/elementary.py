@@ -3,7 +3,10 @@ hyperbolic functions, erf, hypot, powers and trigonometry.
 
 Each library function is enclosed by its monotone pieces (or its extrema and poles), its
 results widened by ``LIBM_ULPS`` ulps (:func:`certq.inclusion.interval.down_libm`); a box that
-reaches outside a function's domain is clipped to it and marked ``undefined``.
+reaches outside a function's domain is clipped to it and marked ``undefined``, and so is one
+on which the float function may be NaN (sin and cos of an infinite operand). hypot and pow
+may turn a NaN operand into a number (hypot(inf, NaN) = inf, pow(NaN, 0) = pow(1, NaN) = 1):
+their enclosures hold that number, and they mark ``jump`` where an operand may be NaN.
 """
 
 from __future__ import annotations
@@ -133,7 +136,15 @@ def cosh(a: Pair) -> Pair:
     return _even_min_at_zero(np.cosh, a, 1.0)
 
 
-def hypot(a: Pair, b: Pair) -> Pair:
+def _may_drop_nan(flags: Flags) -> None:
+    """Mark a jump where an operand may be NaN, for an operation that may make it a number."""
+    for nan in flags.nan:
+        flags.jump = flags.jump | nan
+
+
+def hypot(a: Pair, b: Pair, flags: Flags | None = None) -> Pair:
+    """The upper end is inf wherever b may be infinite, which holds hypot(NaN, inf) = inf."""
+    _may_drop_nan(Flags.of(flags))
     x, y = fabs(a), fabs(b)
     with np.errstate(over="ignore"):
         return np.maximum(down_libm(np.hypot(x[0], y[0])), 0.0), up_libm(np.hypot(x[1], y[1]))
@@ -164,7 +175,11 @@ def _int_power(a: Pair, n: int, flags: Flags) -> Pair:
 
 
 def pow_(a: Pair, b: Pair, flags: Flags) -> Pair:
-    """a**b: integer exponents exactly by case; otherwise a > 0 by the four corners."""
+    """a**b: integer exponents exactly by case; otherwise a > 0 by the four corners.
+
+    pow(NaN, 0) = pow(1, NaN) = 1 lies in the enclosure wherever the exponent may be 0 or the
+    base 1 (the corners bracket 1 there)."""
+    _may_drop_nan(flags)
     blo, bhi = np.asarray(b[0], float), np.asarray(b[1], float)
     if blo.ndim == 0 and bhi.ndim == 0 and blo == bhi and float(blo).is_integer() \
             and abs(float(blo)) <= 64:
@@ -194,9 +209,11 @@ def _holds_point(lo: Array, hi: Array, phase: float, period: float) -> Array:
     return np.floor(t_hi + SLACK) >= np.ceil(t_lo - SLACK)
 
 
-def _periodic(fn, a: Pair, max_phase: float, min_phase: float) -> Pair:
-    """sin or cos: monotone between extrema; an extremum inside the interval sets the bound."""
+def _periodic(fn, a: Pair, max_phase: float, min_phase: float, flags: Flags) -> Pair:
+    """sin or cos: monotone between extrema; an extremum inside the interval sets the bound.
+    Of an infinite operand the float function is NaN."""
     lo, hi = broadcast(*a)
+    flags.undefined = flags.undefined | ~np.isfinite(lo) | ~np.isfinite(hi)
     wide = ~np.isfinite(lo) | ~np.isfinite(hi) | (hi - lo >= 2 * np.pi) | \
         (np.abs(lo) > BIG_ANGLE) | (np.abs(hi) > BIG_ANGLE)
     safe_lo, safe_hi = np.where(wide, 0.0, lo), np.where(wide, 0.0, hi)
@@ -208,12 +225,12 @@ def _periodic(fn, a: Pair, max_phase: float, min_phase: float) -> Pair:
     return r_lo, r_hi
 
 
-def sin(a: Pair) -> Pair:
-    return _periodic(np.sin, a, np.pi / 2, -np.pi / 2)
+def sin(a: Pair, flags: Flags | None = None) -> Pair:
+    return _periodic(np.sin, a, np.pi / 2, -np.pi / 2, Flags.of(flags))
 
 
-def cos(a: Pair) -> Pair:
-    return _periodic(np.cos, a, 0.0, np.pi)
+def cos(a: Pair, flags: Flags | None = None) -> Pair:
+    return _periodic(np.cos, a, 0.0, np.pi, Flags.of(flags))
 
 
 def tan(a: Pair, flags: Flags) -> Pair:
@@ -229,17 +246,16 @@ def tan(a: Pair, flags: Flags) -> Pair:
 
 
 def atan2(y: Pair, x: Pair, flags: Flags | None = None) -> Pair:
-    """Angle of (x, y): corner angles unless the box meets the origin or crosses the cut.
+    """Angle of (x, y): corner angles unless the box meets the origin or the cut.
 
     The angle jumps from -pi to pi where y reaches 0 from below with x < 0, and every angle
     meets at the origin; such boxes are marked in ``flags.jump`` (a mean-value bound from the
-    bounded derivative would miss the jump). y = 0 itself has angle pi (0 is +0 in the reals).
+    bounded derivative would miss the jump). The cut includes y = 0 itself: the real angle
+    there is pi, but the float y may be -0.0 (a zero bound admits both signs), whose angle is
+    -pi.
     """
-    ylo, yhi = broadcast(*y)
-    xlo, xhi = broadcast(*x)
-    ylo, xlo = np.broadcast_arrays(ylo + 0.0, xlo + 0.0)  # + 0.0 turns -0.0 into +0.0
-    yhi, xhi = np.broadcast_arrays(yhi + 0.0, xhi + 0.0)
-    cut = (xlo < 0) & (ylo < 0) & (yhi >= 0)
+    ylo, yhi, xlo, xhi = np.broadcast_arrays(*broadcast(*y), *broadcast(*x))
+    cut = (xlo < 0) & (ylo <= 0) & (yhi >= 0)
     origin = (xlo <= 0) & (xhi >= 0) & (ylo <= 0) & (yhi >= 0)
     ends = (xlo, xhi, ylo, yhi)
     if flags is not None:

@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from certq.inclusion.codegen import CompiledTape
-from certq.inclusion.interval import Flags, Pair, nonzero, zero
+from certq.inclusion.interval import Flags, Pair, falsy, nonzero
 from certq.inclusion.ops import OPERATIONS, STRUCTURAL_OPS, SUPPORTED_OPS, op_name
 from certq.inclusion.tape import Node, Tape
 from certq.inclusion.values import NO, Value, output_value
@@ -139,10 +139,11 @@ class IntervalFunction:
 
 
 def _apply(node: Node, operands: list[Value]) -> Value:
-    """One node's rule on its operands' values (not for inputs)."""
+    """One node's rule on its operands' values (not for inputs). A NaN constant is undefined:
+    it is no real number, and its float value is NaN."""
     if node.op == ca.OP_CONST:
         c = np.float64(node.value)
-        return c, c, NO, NO
+        return c, c, NO, np.asarray(np.isnan(c))
     op = OPERATIONS[node.op]
     if op.selection:
         flags = _branch_flags(*operands)
@@ -151,6 +152,7 @@ def _apply(node: Node, operands: list[Value]) -> Value:
         for o in operands[1:]:
             flags.jump = flags.jump | o[2]
             flags.undefined = flags.undefined | o[3]
+    flags.nan = tuple(o[3] for o in operands)
     pairs = [(o[0], o[1]) for o in operands]
     lo, hi = op.rule(*pairs, flags) if op.flagged else op.rule(*pairs)
     return lo, hi, flags.jump, flags.undefined
@@ -160,8 +162,8 @@ def _branch_flags(c: Value, a: Value, b: Value = _ZERO) -> Flags:
     """Flags of c ? a : b (b = 0 for if_else_zero) from (lo, hi, jump, undefined) operands.
 
     A branch's jumps and domain escapes count only on boxes where it may be taken, so that
-    ``if_else(x > 0, log(x), 0)`` is defined everywhere; :func:`certq.inclusion.steps.select`
-    adds the jump of an undecided condition.
+    ``if_else(x > 0, log(x), 0)`` is defined everywhere (a condition that may be NaN takes a);
+    :func:`certq.inclusion.steps.select` adds the jump of an undecided condition.
     """
-    may_a, may_b = ~zero(c[:2]), ~nonzero(c[:2])
+    may_a, may_b = ~falsy(c[:2], c[3]), ~nonzero(c[:2])
     return Flags(c[2] | (a[2] & may_a) | (b[2] & may_b), c[3] | (a[3] & may_a) | (b[3] & may_b))

@@ -4,13 +4,22 @@ An interval is a pair ``(lo, hi)`` of float64 arrays (or scalars) that broadcast
 every rule (:mod:`~certq.inclusion.arithmetic`, :mod:`~certq.inclusion.elementary`,
 :mod:`~certq.inclusion.steps`) returns a pair that contains the exact real image of every point
 of its arguments. Correctly rounded IEEE operations (+, -, *, /, sqrt) are widened by one ulp;
-library functions (exp, sin, ...) by ``LIBM_ULPS`` ulps, which covers the documented error of
-glibc and of numpy's SIMD kernels (at most 4 ulp) with room to spare.
+library functions (exp, sin, ...) by ``LIBM_ULPS`` ulps, which covers the error of the library
+that computes the bound plus that of the one CasADi's float evaluation calls (at most 4 ulp
+each, the documented error of glibc and of numpy's SIMD kernels).
+
+Every pair also encloses the operation evaluated in floating point on any floats of its
+arguments, as CasADi evaluates a tape: a NaN result apart, which ``undefined`` announces (see
+below). A bound of +-inf means the float value may be infinite, and a bound that is zero
+admits both -0.0 and +0.0.
 
 Besides the enclosure, some operations report per-box facts through :class:`Flags`:
 ``jump`` marks boxes on which the operation may be discontinuous (an undecided comparison,
-a floor that changes value, ...), ``undefined`` marks boxes that reach outside the operation's
-domain (log of a non-positive number, ...), where the true function has no real value.
+a floor that changes value, a NaN operand that the float operation turns into a number, ...),
+``undefined`` marks boxes that reach outside the operation's domain (log of a non-positive
+number, ...), where the true function has no real value, and boxes on which its float value
+may be NaN (inf - inf, 0 * inf, sin(inf)). An operand's ``undefined`` is what a rule reads as
+"this operand's float value may be NaN" (``Flags.nan``).
 
 The constants below are also written into the C rules (certq/native/interval.c) by
 :mod:`certq.inclusion.codegen`, so that both evaluators use the same floats.
@@ -39,10 +48,22 @@ class Flags:
     """Per-box facts gathered while evaluating a tape: possible jumps and domain escapes.
 
     Both are boolean arrays that broadcast with the interval bounds (a plain False to start).
+    ``nan`` holds, per operand, where its float value may be NaN (its ``undefined``), for the
+    rules whose float operation may turn a NaN into a number.
     """
 
     jump: Array | bool = False
     undefined: Array | bool = False
+    nan: tuple[Array | bool, ...] = ()
+
+    @classmethod
+    def of(cls, flags: Flags | None) -> Flags:
+        """``flags``, or fresh ones for a rule called without any (its marks are dropped)."""
+        return cls() if flags is None else flags
+
+    def operand_nan(self, i: int) -> Array | bool:
+        """Where operand i's float value may be NaN: nowhere if the caller did not say."""
+        return self.nan[i] if i < len(self.nan) else False
 
 
 def down(x: Array) -> Array:
@@ -108,3 +129,19 @@ def nonzero(a: Pair) -> Array:
 def zero(a: Pair) -> Array:
     """True where the interval is exactly {0}."""
     return (a[0] == 0) & (a[1] == 0)
+
+
+def falsy(a: Pair, nan: Array | bool) -> Array:
+    """True where every float value is false as a condition: the interval is {0} and cannot be
+    NaN (C takes a NaN condition as true)."""
+    return zero(a) & ~np.asarray(nan, bool)
+
+
+def infinite(a: Pair) -> Array:
+    """True where the float value may be infinite (a bound is)."""
+    return (a[0] == -INF) | (a[1] == INF)
+
+
+def holds_zero(a: Pair) -> Array:
+    """True where the interval holds 0."""
+    return (a[0] <= 0) & (a[1] >= 0)
