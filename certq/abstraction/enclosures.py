@@ -19,6 +19,12 @@ Each method is sound (they differ in tightness); its rule is one function:
 Where a component of f may jump on a pair (an undecided comparison, if_else, floor, ...) the
 mean-value bounds do not hold, and that component falls back to its interval image.
 
+The radius rules bound the real map f. ``Model.step`` evaluates the tape in floating point, and
+may differ from f by its accumulated rounding: every radius is widened by a rigorous bound on
+that difference (:func:`_float_margins`, from :class:`certq.inclusion.FloatErrorBound`), so
+that every method encloses the float map as well as the real one. The interval image holds
+both by construction.
+
 A disturbed model's disturbances ride on the input axis (:attr:`Model.input_axis`, u then w):
 every input cell is paired with the whole disturbance box, so every box and reward bound holds
 for every w of it, and the mean-value methods bound the derivative in w as they do in u.
@@ -34,8 +40,8 @@ import numpy as np
 
 from certq.abstraction.grid import InputSet
 from certq.abstraction.slab import Slab, broadcast_shape
-from certq.inclusion import (GridBounds, GridTape, bounds_of, differentiable_form, down,
-                             grid_tape, may_be_undefined, may_jump, up)
+from certq.inclusion import (FloatErrorBound, GridBounds, GridTape, bounds_of,
+                             differentiable_form, down, grid_tape, may_be_undefined, may_jump, up)
 from certq.model import Model
 
 METHODS = ("jacobian", "interval", "hybrid", "lipschitz", "local-lipschitz")
@@ -97,13 +103,66 @@ def _may_jump_or_be_undefined(model: Model) -> bool:
     return may_jump(model.next_state, z) or may_be_undefined(model.next_state, z)
 
 
+_SMALL_MARGIN = 2.0 ** -40
+"""A rounding-error bound below this share of the state box's scale needs no finer boxes."""
+
+
+@lru_cache(maxsize=16)
+def _float_error_bound(model: Model) -> FloatErrorBound:
+    """The rounding-error bound of the tape ``Model.step`` evaluates, once per model."""
+    return FloatErrorBound(model.dynamics_function, "dynamics")
+
+
+@lru_cache(maxsize=16)
+def _domain_margins(model: Model, lo: bytes, hi: bytes) -> tuple[np.ndarray, ...]:
+    """Per state dimension, a bound of |Model.step - f| over the whole state box with each input
+    box (``lo``, ``hi``: the (K, m + p) boxes as bytes, for the cache), shaped (K,)."""
+    k = len(np.frombuffer(lo)) // (model.m + model.p)
+    in_lo = np.frombuffer(lo).reshape(k, -1)
+    in_hi = np.frombuffer(hi).reshape(k, -1)
+    boxes = [(np.float64(a), np.float64(b)) for a, b in zip(*model.state_bounds)]
+    boxes += [(in_lo[:, j], in_hi[:, j]) for j in range(in_lo.shape[1])]
+    return tuple(np.broadcast_to(e, (k,)) for e in _float_error_bound(model)(boxes))
+
+
+def _float_margins(model: Model, rows: Slab, inputs: InputSet) -> list[np.ndarray]:
+    """Per state dimension, a bound of |Model.step - f| over each pair of the slab, broadcast
+    over (K_0, ..., K_{n-1}, n_inputs): the bound over the whole state box with the pair's
+    input box where it is small (a few thousand ulps of the state box's scale at most), and
+    elsewhere the least of it and the bound over the pair's own box (inf where no finite bound
+    holds: there the enclosure takes the interval image). Over the whole box a comparison or a
+    clip may be undecided and cost the width of its range; over one pair it rarely is."""
+    nd = len(rows.centres) + 1
+    in_lo, in_hi = input_boxes(model, inputs)
+    shape = broadcast_shape(nd - 1, nd, inputs.size)
+    margins = [e.reshape(shape) for e in _domain_margins(model, in_lo.tobytes(),
+                                                          in_hi.tobytes())]
+    small = [e <= _SMALL_MARGIN * max(1.0, abs(lo), abs(hi))
+             for e, lo, hi in zip(margins, *model.state_bounds)]
+    if all(np.all(ok) for ok in small):
+        return margins
+    boxes = [(lo.reshape(broadcast_shape(k, nd, lo.size)), hi.reshape(broadcast_shape(k, nd,
+                                                                                      hi.size)))
+             for k, (lo, hi) in enumerate(rows.boxes)]
+    boxes += [(in_lo[:, j].reshape(shape), in_hi[:, j].reshape(shape))
+              for j in range(in_lo.shape[1])]
+    finer = _float_error_bound(model)(boxes)
+    return [np.where(ok, e, np.minimum(e, f)) for e, f, ok in zip(margins, finer, small)]
+
+
 # ----------------------------------------------------------------------- arithmetic
 def _scaled_sum(terms: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
-    """sum of magnitude * width, rounded up; a zero width contributes zero even next to inf."""
+    """sum of magnitude * width, rounded up; a zero width contributes zero even next to inf.
+
+    One ``up`` per term covers both roundings of ``total + mag * width``: every term is >= 0,
+    so the product's rounding error (at most half a spacing of the product) and the sum's (at
+    most half a spacing of the sum) together are at most one spacing of the sum, which ``up``
+    adds. Rounding the product up as well would add nothing a test could see.
+    """
     total = np.zeros(())
     for mag, width in terms:
         with np.errstate(invalid="ignore", over="ignore"):
-            total = up(total + np.where(width == 0, 0.0, up(mag * width)))
+            total = up(total + np.where(width == 0, 0.0, mag * width))
     return total
 
 
@@ -183,11 +242,17 @@ def successor_boxes(model: Model, rows: Slab, inputs: InputSet, enclosure: str,
                     ball: Ball | None) -> Boxes:
     """Per state dimension, (lo, hi) arrays over the slab's pairs, and the undefined mask.
 
-    ``ball`` is (L_fx, L_fu, eta, mu) for the global "lipschitz" method.
+    ``ball`` is the :data:`Ball` of the global "lipschitz" method.
     """
     full = rows.shape + (inputs.size,)
     n = model.n
-    need_image = enclosure in ("interval", "hybrid") or _may_jump_or_be_undefined(model)
+    radii, margins = None, []
+    if enclosure != "interval":
+        margins = _float_margins(model, rows, inputs)
+        radii = [np.where(e == 0, r, up(r + e))
+                 for r, e in zip(_RADII[enclosure](model, rows, inputs, ball), margins)]
+    need_image = enclosure in ("interval", "hybrid") or _may_jump_or_be_undefined(model) \
+        or not all(np.all(np.isfinite(e)) for e in margins)
     image = bounds_of(_tape(model, "dynamics"), rows.boxes + [input_boxes(model, inputs)]) \
         if need_image else None
     undefined = np.zeros(full, bool)
@@ -198,11 +263,10 @@ def successor_boxes(model: Model, rows: Slab, inputs: InputSet, enclosure: str,
         lo_out = [image.entry(i)[0] for i in range(n)]
         hi_out = [image.entry(i)[1] for i in range(n)]
     else:
-        radii = _RADII[enclosure](model, rows, inputs, ball)
         lo_out, hi_out, centre_undefined = _around_centre(model, rows, inputs, radii)
         undefined |= centre_undefined
         if image is not None:
-            lo_out, hi_out = _within_image(lo_out, hi_out, image, enclosure)
+            lo_out, hi_out = _within_image(lo_out, hi_out, image, enclosure, margins)
     lo_out = [np.nan_to_num(np.broadcast_to(a, full), nan=-np.inf) for a in lo_out]
     hi_out = [np.nan_to_num(np.broadcast_to(a, full), nan=np.inf) for a in hi_out]
     return lo_out, hi_out, undefined
@@ -227,9 +291,11 @@ def _around_centre(model: Model, rows: Slab, inputs: InputSet,
 
 
 def _within_image(lo_out: list[np.ndarray], hi_out: list[np.ndarray], image: GridBounds,
-                  enclosure: str) -> tuple[list[np.ndarray], list[np.ndarray]]:
+                  enclosure: str, margins: list[np.ndarray]
+                  ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """The boxes around the centre where the interval image is at hand: met with it by
-    "jacobian" and "hybrid", and replaced by it where a component may jump."""
+    "jacobian" and "hybrid", and replaced by it where a component may jump or has no finite
+    bound on its rounding error."""
     lo_new, hi_new = [], []
     for i, (lo, hi) in enumerate(zip(lo_out, hi_out)):
         i_lo, i_hi = image.entry(i)
@@ -237,8 +303,9 @@ def _within_image(lo_out: list[np.ndarray], hi_out: list[np.ndarray], image: Gri
             # Both boxes hold the image: where the interval image is at hand anyway,
             # the intersection is free. The ball methods stay the paper's ball.
             lo, hi = np.maximum(lo, i_lo), np.minimum(hi, i_hi)
-        # Where the component may jump, mean-value bounds fail: use its interval image.
-        jump = image.flags(i)[0]
+        # Where the component may jump, mean-value bounds fail, and where its rounding error
+        # has no finite bound the box around the centre is the whole line: use the image.
+        jump = image.flags(i)[0] | ~np.isfinite(margins[i])
         lo_new.append(np.where(jump, i_lo, lo))
         hi_new.append(np.where(jump, i_hi, hi))
     return lo_new, hi_new

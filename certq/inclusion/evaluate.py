@@ -108,7 +108,7 @@ class IntervalFunction:
         values: dict[int, Value] = {}
         for k, node in enumerate(self.tape.nodes):
             if self.tape.constant[k] and self.tape.live[k]:
-                values[k] = _apply(node, [values[a] for a in node.args])
+                values[k] = apply_node(node, [values[a] for a in node.args])
         return values
 
     def __call__(self, inputs: Sequence[Pair]) -> list[Bound]:
@@ -131,14 +131,14 @@ class IntervalFunction:
             if node.op == ca.OP_INPUT:
                 values[k] = (*args[node.input], NO, NO)
                 continue
-            values[k] = _apply(node, [values[a] for a in node.args])
+            values[k] = apply_node(node, [values[a] for a in node.args])
             for a in node.args:
                 if last[a] == k and a not in self.constants:
                     values.pop(a, None)
         return [values[k] for k in tape.outputs]
 
 
-def _apply(node: Node, operands: list[Value]) -> Value:
+def apply_node(node: Node, operands: list[Value]) -> Value:
     """One node's rule on its operands' values (not for inputs). A NaN constant is undefined:
     it is no real number, and its float value is NaN."""
     if node.op == ca.OP_CONST:

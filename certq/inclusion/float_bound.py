@@ -20,7 +20,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from certq.inclusion.evaluate import IntervalFunction, _apply
+from certq.inclusion.evaluate import IntervalFunction, apply_node
 from certq.inclusion.interval import INF, Array, Pair, up
 from certq.inclusion.ops import OPERATIONS
 from certq.inclusion.values import NO, Value
@@ -61,7 +61,7 @@ class FloatErrorBound:
                 elif node.op == ca.OP_INPUT:
                     values[k] = (*args[node.input], NO, NO)
                 else:
-                    values[k] = _apply(node, [values[a] for a in node.args])
+                    values[k] = apply_node(node, [values[a] for a in node.args])
                 errors[k] = _settled(self._raw_error(k, values, errors), values[k],
                                      [errors[a] for a in node.args])
                 for a in node.args:
