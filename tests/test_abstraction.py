@@ -467,3 +467,16 @@ def test_a_relation_past_memory_is_refused_with_the_estimate_not_numpys_error() 
     with pytest.raises(MemoryError, match="would store at least .* over the limit"):
         certq.abstract(model, cells=(2, 160, 300), enclosure="lipschitz",
                        input_values=[[0.5, 0.2], [1.0, -0.3], [0.2, 0.0]])
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(widths=1e-300, inputs=3), "widths=1e-300"),
+    (dict(cells=10**12, inputs=3), "cells=1000000000000"),
+    (dict(cells=10, input_widths=1e-300), "input_widths=1e-300"),
+])
+def test_a_grid_no_machine_holds_is_refused_by_name(kwargs: dict, name: str) -> None:
+    """Before numpy fails with 'Maximum allowed size exceeded' or a 7 TiB allocation."""
+    model = certq.load_model("mountain_car")
+    with pytest.raises(ValueError, match=f"{name} asks for more than .* cells"):
+        certq.abstract(model, **kwargs)
+

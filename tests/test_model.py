@@ -117,6 +117,12 @@ BAD: list[tuple[str, dict[str, object], type[Exception], str]] = [
      "outside_value must be a number"),
     ("avoid_value a string", _with(avoid_value="bad"), ValueError,
      "avoid_value must be a number"),
+    # A finite box wider than a float can hold has no grid edges (the red team's miss: every
+    # edge past the first became inf, and every method lost the identity's successor).
+    ("state box width overflows", _with(state_bounds=([-1.5e308, 0.0], [1.5e308, 0.07])),
+     ValueError, r"state_bounds: the width hi - lo overflows float64 in dimension 0"),
+    ("input box width overflows", _with(input_bounds=([-1e308], [1e308])), ValueError,
+     r"input_bounds: the width hi - lo overflows float64 in dimension 0"),
 ]
 
 
