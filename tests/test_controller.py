@@ -45,7 +45,7 @@ def _with_tables(abst: certq.Abstraction, q_low: np.ndarray, q_high: np.ndarray)
 
 # ----------------------------------------------------------------------------- refinement
 def test_kinds_pick_the_argmax(sol):
-    assert KINDS == ("low", "high", "certified")
+    assert KINDS == ("low", "high", "certified", "safe")
     np.testing.assert_array_equal(sol.controller("low").policy, sol.q_low.argmax(axis=1))
     np.testing.assert_array_equal(sol.controller("high").policy, sol.q_high.argmax(axis=1))
     assert sol.controller().kind == "low"  # the controller the reach certificate speaks of

@@ -18,18 +18,22 @@ from certq._checks import (Progress, check_choice, check_gamma, check_horizon, c
                            check_real, renamed)
 from certq.abstraction import METHODS, Abstraction, abstract
 from certq.certificate.apriori import eps_corrected, paper_bound
-from certq.certificate.guarantees import half_widths, iterate_gap, lmi_check, posterior, reach
+from certq.certificate.guarantees import (Reach, half_widths, iterate_gap, lmi_check, posterior,
+                                          reach)
 from certq.certificate.lipschitz import lipschitz_constants
 from certq.certificate.report import Certificate, plain
 from certq.certificate.statements import statements
 from certq.model import Model
 from certq.solution import Solution
-from certq.solvers import SOUND_SOLVERS, learn, solve
+from certq.solvers import OBJECTIVES, SOUND_SOLVERS, learn, solve
 
 DEFAULT_CELLS = 160_000
 """certify's default number of cells, split evenly over the state dimensions (400 x 400)."""
 
 ProgressFactory = Callable[[str], Progress]
+
+SAFETY_APRIORI = ("the objective is safety, whose tables hold 0 and the failure value; the "
+                  "a-priori bounds are about the discounted values of a reward")
 
 
 def default_cells(n: int) -> tuple[int, ...]:
@@ -56,7 +60,7 @@ def certify(model: Model, *, cells: object = None, widths: object = None, inputs
             enclosure: str | None = None, solver: str = "vi", horizon: int | None = None,
             L_A: float = 0.0, start: tuple | None = None, progress: ProgressFactory | None = None,
             method: str | None = None, eta: object = None, mu: object = None,
-            **solver_options: object) -> Certificate:
+            objective: str | None = None, **solver_options: object) -> Certificate:
     """Abstract ``model``, solve (or learn) the two tables, and state every guarantee.
 
     Args:
@@ -74,7 +78,12 @@ def certify(model: Model, *, cells: object = None, widths: object = None, inputs
             their limits, for the fixed points.
         L_A: the paper's Lemma 1 constant for state-dependent input sets (certq's input set is
             the same everywhere: 0 is exact).
-        start: a box (lo, hi) of initial states whose certified steps to the goal are reported.
+        start: a box (lo, hi) of initial states whose certified steps to the goal are reported
+            (for ``"safety"``: whether every one of them is kept safe).
+        objective: ``"reach"`` (the default when the model has a goal: the tables of its
+            reward and the reach certificate) or ``"safety"`` (the safety games of
+            ``certq.solve``: the cells the ``"safe"`` controller keeps in the state box and out
+            of the avoid boxes forever; needs ``solver="vi"`` and no ``horizon``).
         progress: a factory ``label -> callable(done, total)`` such as
             ``certq.ui.progress.ProgressBar``.
         method / eta / mu: the deprecated names of ``enclosure``, ``widths``, ``input_widths``.
@@ -86,20 +95,20 @@ def certify(model: Model, *, cells: object = None, widths: object = None, inputs
     widths = renamed(widths, eta, "widths", "eta", None)
     input_widths = renamed(input_widths, mu, "input_widths", "mu", None)
     gamma, horizon = _check_arguments(model, gamma, solver, horizon, L_A, (given, enclosure),
-                                      start)
+                                      start, objective)
     bar = progress if progress is not None else (lambda label: None)
     timings: dict[str, float] = {}
     with _timed(timings, "abstract"):
         abst = _abstract(model, cells, widths, inputs, input_widths, input_values, enclosure,
                          bar("abstract"))
     with _timed(timings, "solve"):
-        sol = _tables(abst, gamma, solver, bar, solver_options)
+        sol = _tables(abst, gamma, solver, bar, dict(solver_options, objective=objective))
     return _assemble(abst, sol, gamma, horizon, L_A, start, timings)
 
 
 def _check_arguments(model: object, gamma: object, solver: object, horizon: object,
-                     L_A: object, enclosure: tuple[str, object],
-                     start: object) -> tuple[float, int | None]:
+                     L_A: object, enclosure: tuple[str, object], start: object,
+                     objective: object) -> tuple[float, int | None]:
     """Every argument certify checks before any work; returns gamma and the horizon.
     ``enclosure`` is (the name it was given by, its value)."""
     check_instance(model, Model, "model")
@@ -110,6 +119,13 @@ def _check_arguments(model: object, gamma: object, solver: object, horizon: obje
     check_real(L_A, "L_A", finite=True, least=0)
     if start is not None and (not isinstance(start, (tuple, list)) or len(start) != 2):
         raise ValueError(f"start must be a box (lo, hi), got {start!r}")
+    if objective is not None:
+        check_choice(objective, "objective", OBJECTIVES)
+    if objective == "reach" and model.goal is None:
+        raise ValueError(f"objective='reach' needs a goal; the model {model.name!r} has none")
+    if objective == "safety" and (solver != "vi" or horizon is not None):
+        raise ValueError("objective='safety' is solved by its games: it needs solver='vi' "
+                         "and no horizon")
     return gamma, horizon
 
 
@@ -135,9 +151,11 @@ def _abstract(model: Model, cells: object, widths: object, inputs: object,
 
 def _tables(abst: Abstraction, gamma: float, solver: str, bar: ProgressFactory,
             options: dict) -> Solution:
-    """The two tables, solved (``"vi"``) or learned (``"q-learning"``)."""
+    """The two tables, solved (``"vi"``, for ``options["objective"]``) or learned
+    (``"q-learning"``, the model's reward)."""
     if solver == "vi":
         return solve(abst, gamma, progress=bar("solve"), **options)
+    options.pop("objective")
     return learn(abst, gamma, progress=bar("learn"), **options)
 
 
@@ -151,7 +169,8 @@ def _assemble(abst: Abstraction, sol: Solution, gamma: float, horizon: int | Non
     with _timed(timings, "bounds"):
         bounds = _bounds(abst, sol, gamma, horizon, L, L_A)
     with _timed(timings, "reach"):
-        goal = reach(abst, gap.low_policy, start)
+        goal = reach(abst, gap.low_policy, start) if sol.objective != "safety" else \
+            Reach(None, float(np.mean(sol.winning)), None)
     box = None if start is None else (np.asarray(start[0], float).tolist(),
                                       np.asarray(start[1], float).tolist())
     cert = Certificate(abstraction=abst, solution=sol, gamma=gamma, horizon=horizon,
@@ -164,10 +183,15 @@ def _assemble(abst: Abstraction, sol: Solution, gamma: float, horizon: int | Non
 
 def _bounds(abst: Abstraction, sol: Solution, gamma: float, horizon: int | None, L: dict,
             L_A: float) -> dict:
-    """The a-priori bounds, the LMI and the exact iterate gap, as Certificate fields."""
+    """The a-priori bounds (not for safety tables), the LMI and the exact iterate gap, as
+    Certificate fields."""
     eta, mu = half_widths(abst)
-    corrected = eps_corrected(abst, gamma, horizon, lipschitz=L, L_A=L_A)
-    return {"epsilon_apriori": corrected.epsilon, "apriori_reason": corrected.reason,
+    if sol.objective == "safety":
+        apriori = (np.inf, SAFETY_APRIORI)
+    else:
+        corrected = eps_corrected(abst, gamma, horizon, lipschitz=L, L_A=L_A)
+        apriori = (corrected.epsilon, corrected.reason)
+    return {"epsilon_apriori": apriori[0], "apriori_reason": apriori[1],
             "epsilon_paper": paper_bound(L, gamma, horizon, eta, mu, L_A),
             "lmi": plain(lmi_check(L, gamma, L_A, eta, mu)),
             "iterate_gap": iterate_gap(abst, sol, gamma, horizon)}

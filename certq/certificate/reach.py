@@ -29,8 +29,8 @@ from __future__ import annotations
 import numpy as np
 
 from certq._checks import check_instance
-from certq.abstraction import Abstraction, concat_ranges
-from certq.solvers import Reverse, worst_case
+from certq.abstraction import Abstraction
+from certq.solvers import policy_steps
 
 
 def reach_steps(abst: Abstraction, policy: np.ndarray) -> np.ndarray:
@@ -43,14 +43,7 @@ def reach_steps(abst: Abstraction, policy: np.ndarray) -> np.ndarray:
     if not abst.sound:
         raise ValueError(f"the abstraction (method {abst.method!r}) does not over-approximate "
                          f"the transitions: it certifies no reach time")
-    n = abst.n_cells
-    pairs = np.arange(n, dtype=np.int64) * abst.n_inputs + policy
-    start = abst.indptr[pairs].astype(np.int64)
-    count = abst.indptr[pairs + 1].astype(np.int64) - start
-    indptr = np.zeros(n + 1, np.int64)
-    np.cumsum(count, out=indptr[1:])
-    closed_loop = Reverse(indptr, abst.indices[concat_ranges(start, count)], n, 1)
-    _, steps = worst_case(abst, closed_loop)
+    steps = policy_steps(abst, policy)
     return np.where(steps >= 0, steps, np.inf)
 
 

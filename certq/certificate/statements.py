@@ -11,7 +11,9 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
+from certq.certificate.reach import region_cells
 from certq.certificate.report import Certificate
+from certq.solvers import failure_value
 
 
 class Statement(NamedTuple):
@@ -23,7 +25,8 @@ class Statement(NamedTuple):
 
 def statements(c: Certificate) -> tuple[list[str], list[str]]:
     """The guarantees in plain words (conditions) and what does not hold or apply (notes)."""
-    said = [*_value_bounds(c), *_reach(c), *_start(c), *_steps_reading(c), *_apriori(c),
+    said = [*_value_bounds(c), *_reach(c), *_start(c), *_steps_reading(c), *_safety(c),
+            *_safe_start(c), *_apriori(c),
             *_infinite_constants(c), *_paper_bound(c), *_lmi(c), *_inputs(c),
             *_disturbances(c)]
     return ([s.text for s in said if s.kind == "condition"],
@@ -54,6 +57,9 @@ def _horizon(c: Certificate) -> str:
 def _value_bounds(c: Certificate) -> list[Statement]:
     """Theorem 3: the sound tables bound every true Q-value, within epsilon."""
     a, s = c.abstraction, c.solution
+    value = "optimal Q-value" if s.objective != "safety" else (
+        f"safety value (0 if x lies in the box and in no avoid box and, after this input, some "
+        f"controller keeps the state there forever, {failure_value(a):g} otherwise)")
     tables = (f"solver {s.solver!r}; the tables are moved outward by residual / (1 - gamma), "
               f"residuals {_residual(s.residual_low)} (low) and {_residual(s.residual_high)} "
               f"(high), so they "
@@ -61,7 +67,7 @@ def _value_bounds(c: Certificate) -> list[Statement]:
     return _condition(
         f"Value bounds (Theorem 3, a posteriori): for every state x in a cell s and "
         f"{'the input value a' if a.inputs.is_finite_set else 'every input v in the input cell a'}"
-        f", the true optimal Q-value q(x, {'a' if a.inputs.is_finite_set else 'v'}) lies between "
+        f", the true {value} q(x, {'a' if a.inputs.is_finite_set else 'v'}) lies between "
         f"q_low(s, a) and q_high(s, a){' (of every disturbance: see below)' if c.model.p else ''}"
         f" ({tables}). epsilon = {_fmt(c.epsilon)} is the largest "
         f"gap over all pairs: each table is within epsilon of the true Q-value everywhere. "
@@ -115,6 +121,34 @@ def _steps_reading(c: Certificate) -> list[Statement]:
                  f"-1/(1 - gamma) = {_fmt(-1 / (1 - c.gamma))}, the value of never "
                  f"reaching it.")
     return _condition(text)
+
+
+def _safety(c: Certificate) -> list[Statement]:
+    """The safety certificate of the safe controller, or that no cell has one."""
+    s = c.solution
+    if s.objective != "safety":
+        return []
+    winning = s.winning
+    if not winning.any():
+        return _note("Safety: no cell is certified safe; a finer grid or another input set may "
+                     "certify some.")
+    disturbed = ", whatever the disturbances do" if c.model.p else ""
+    return _condition(
+        f"Safety: every state of the {int(winning.sum()):,} winning cells "
+        f"({100 * c.winning_share:.1f}% of the state box) stays in the box and out of the "
+        f"avoid boxes forever under the 'safe' controller (the first input whose successor "
+        f"cells all are winning){disturbed}. It is a property of the abstraction's closed "
+        f"loop (method {c.abstraction.method!r}), whatever the reward and gamma.")
+
+
+def _safe_start(c: Certificate) -> list[Statement]:
+    """Whether the start box, if one was given, lies in the winning cells."""
+    if c.solution.objective != "safety" or c.start is None:
+        return []
+    lo, hi = c.start
+    if c.solution.winning[region_cells(c.abstraction, lo, hi)].all():
+        return _condition(f"Every start state in [{lo}, {hi}] is kept safe forever.")
+    return _condition(f"Some cell meeting the start box [{lo}, {hi}] is not certified safe.")
 
 
 def _apriori(c: Certificate) -> list[Statement]:

@@ -10,7 +10,11 @@ A controller picks one input cell per state cell and applies its centre (the val
   up to that tolerance (which covers the few ulps by which outward rounding or a solver's
   stopping point may separate inputs that are equally good) and breaks the frequent ties of the
   pessimistic table (e.g. every input of a cell that cannot be guaranteed to reach the goal) by
-  the optimistic one.
+  the optimistic one;
+* ``"safe"``, for the tables of the safety games (``solve(objective="safety")``, q_low 0
+  exactly on the pairs whose successors all lie in the winning set): the first input with
+  q_low == 0, which keeps every state of a winning cell in the winning set whatever the
+  disturbances; elsewhere the ``"low"`` choice.
 
 Ties go to the lowest input id.
 """
@@ -22,7 +26,7 @@ import numpy as np
 from certq._checks import check_choice
 from certq.abstraction import Abstraction
 
-KINDS = ("low", "high", "certified")
+KINDS = ("low", "high", "certified", "safe")
 CERTIFIED_TOLERANCE = 1e-9
 
 
@@ -33,6 +37,9 @@ def policy(q_low: np.ndarray, q_high: np.ndarray, kind: str) -> np.ndarray:
         return np.argmax(q_low, axis=1)
     if kind == "high":
         return np.argmax(q_high, axis=1)
+    if kind == "safe":
+        safe = q_low == 0
+        return np.where(safe.any(axis=1), np.argmax(safe, axis=1), np.argmax(q_low, axis=1))
     best = q_low.max(axis=1, keepdims=True)
     with np.errstate(invalid="ignore"):
         near = (q_low >= best - CERTIFIED_TOLERANCE * np.maximum(1.0, np.abs(best))) \

@@ -32,14 +32,17 @@ class Solution:
     change for value iteration. ``sound_low`` / ``sound_high`` move the tables outward by
     residual / (1 - gamma), which makes them bounds of the exact fixed points whatever solver
     produced them. ``iterations`` counts sweeps (``"vi"``), the longest time to the goal
-    (``"game"``) or table updates (learning).
+    (``"game"``), the rounds of the safety games (``"safety"``) or table updates (learning).
+
+    The safety games' tables (``solver == "safety"``) hold 0 and the failure value; they are
+    exact fixed points of the safety operators (docs/abstraction.md, "Safety"), residuals 0.
     """
 
     abstraction: Abstraction
     gamma: float
     q_low: np.ndarray  # (n_cells, n_inputs)
     q_high: np.ndarray
-    solver: str  # "vi", "game", "q-learning", "uniform"
+    solver: str  # "vi", "game", "safety", "q-learning", "uniform"
     iterations: int  # sweeps, or table updates for learning
     residual_low: float
     residual_high: float
@@ -60,6 +63,35 @@ class Solution:
     def v_high(self) -> np.ndarray:
         return self.q_high.max(axis=1)
 
+    @property
+    def objective(self) -> str | None:
+        """``"safety"`` for the safety games' tables, else ``"reach"`` if the model has a goal,
+        else None (the tables of a reward alone)."""
+        if self.solver == "safety":
+            return "safety"
+        return "reach" if self.abstraction.model.goal is not None else None
+
+    @property
+    def winning(self) -> np.ndarray:
+        """The cells won by the pessimistic table, boolean (n_cells,): for ``"safety"`` the
+        cells the ``"safe"`` controller keeps safe forever, for ``"reach"`` those from which
+        the ``"low"`` controller reaches the goal in the abstraction (a finite worst-case time;
+        a guarantee for the true system where the abstraction is sound).
+
+        Raises ValueError for tables that do not record it: without a goal, learned tables,
+        and value iteration's files saved by certq before it recorded ``winning``.
+        """
+        if self.objective is None:
+            raise ValueError("this solution has no winning cells: the model has no goal and "
+                             "the objective is not 'safety'")
+        if "winning" in self.history:
+            return np.asarray(self.history["winning"], bool)
+        if "steps_low" in self.history:
+            return np.asarray(self.history["steps_low"]) >= 0
+        raise ValueError(f"this solution has no winning cells: solver {self.solver!r} did not "
+                         f"record it (certq.reach_steps gives the cells the 'low' controller "
+                         f"wins)")
+
     @cached_property
     def backup(self) -> Backup:
         return Backup(self.abstraction, self.gamma)
@@ -75,7 +107,11 @@ class Solution:
 
     def controller(self, kind: str = "low") -> Controller:
         """The refined state feedback of one of ``certq.solution.controllers.KINDS``; "low"
-        (argmax of q_low) is the one the reach certificate speaks of."""
+        (argmax of q_low) is the one the reach certificate speaks of, "safe" the one the
+        safety certificate speaks of (safety tables only)."""
+        if kind == "safe" and self.objective != "safety":
+            raise ValueError(f"the 'safe' controller needs the tables of objective='safety'; "
+                             f"these are of objective {self.objective!r}")
         return Controller(self.abstraction, policy(self.q_low, self.q_high, kind), kind)
 
     # -------------------------------------------------------------------- files

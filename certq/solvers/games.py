@@ -219,6 +219,20 @@ def worst_case(abst: Abstraction, rev: Reverse) -> tuple[np.ndarray, np.ndarray]
                       last=True)
 
 
+def policy_steps(abst: Abstraction, policy: np.ndarray) -> np.ndarray:
+    """Steps to the goal each cell guarantees under one input per cell, (n_cells,) int64
+    (-1: never): :func:`worst_case` on the closed loop's relation (certq.certificate.reach
+    says why it bounds the true steps). ``policy`` holds valid input ids."""
+    n = abst.n_cells
+    pairs = np.arange(n, dtype=np.int64) * abst.n_inputs + policy
+    start = abst.indptr[pairs].astype(np.int64)
+    count = abst.indptr[pairs + 1].astype(np.int64) - start
+    indptr = np.zeros(n + 1, np.int64)
+    np.cumsum(count, out=indptr[1:])
+    closed_loop = Reverse(indptr, abst.indices[concat_ranges(start, count)], n, 1)
+    return worst_case(abst, closed_loop)[1]
+
+
 def _best_case(abst: Abstraction, rev: Reverse) -> tuple[np.ndarray, np.ndarray]:
     """Steps to the goal each pair, and each cell, allows with the luckiest successors
     (-1: never)."""

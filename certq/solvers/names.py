@@ -6,7 +6,15 @@ SOLVERS = ("auto", "vi", "game")
 """``solve(solver=...)``: ``"vi"`` value iteration; ``"game"`` the two time-to-goal games (one
 negative cost on every live pair, default terminal values); ``"auto"`` the games where they
 apply and ``iterations`` is not given, else value iteration. ``Solution.solver`` is then
-``"vi"`` or ``"game"``, what actually ran."""
+``"vi"`` or ``"game"``, what actually ran, or ``"safety"`` for the safety games of
+``objective="safety"``."""
+
+OBJECTIVES = ("reach", "safety")
+"""``solve(objective=...)`` and ``certify(objective=...)``: ``"reach"`` the tables of the
+model's reward, whose goal the ``"low"`` controller reaches from ``Solution.winning``;
+``"safety"`` stay in the state box and out of the avoid boxes forever
+(:mod:`certq.solvers.safety`), ``Solution.winning`` the cells the ``"safe"`` controller keeps
+safe."""
 
 LEARNERS = ("q-learning", "uniform")
 """``Solution.solver`` of learned tables: ``"q-learning"`` by :func:`certq.learn` (Algorithm 3,

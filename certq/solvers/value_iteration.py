@@ -4,7 +4,8 @@
 until the tables stop moving (``"vi"``), or runs ``iterations=k`` sweeps exactly: Theorem 3
 holds for every iterate. Where every live pair costs the same ``c < 0`` and the terminal values
 are the defaults, the fixed points are time-to-goal games instead (``"game"``,
-:mod:`certq.solvers.games`), solved in one pass each.
+:mod:`certq.solvers.games`), solved in one pass each. ``objective="safety"`` solves the safety
+game instead of the reward's tables (:mod:`certq.solvers.safety`).
 """
 
 from __future__ import annotations
@@ -18,19 +19,25 @@ from certq._checks import (Progress, check_choice, check_count, check_gamma, che
                            check_real, renamed)
 from certq._executors import executor
 from certq.abstraction import Abstraction
-from certq.solution import Backup, Solution, max_change
-from certq.solvers.games import game_cost, solve_game
-from certq.solvers.names import SOLVERS
+from certq.solution import Backup, Solution, max_change, policy
+from certq.solvers.games import game_cost, policy_steps, solve_game
+from certq.solvers.names import OBJECTIVES, SOLVERS
+from certq.solvers.safety import solve_safety
 
 
 def solve(abst: Abstraction, gamma: float, *, tol: float = 1e-9, iterations: int | None = None,
           init: float = 0.0, max_iterations: int = 100_000, solver: str | None = None,
           progress: Progress | None = None, backend: str = "numpy", client: object = None,
-          method: str | None = None) -> Solution:
+          method: str | None = None, objective: str | None = None) -> Solution:
     """q_low and q_high of an abstraction, with their residuals max |q - T q|.
 
     Args:
         gamma: discount in (0, 1).
+        objective: one of ``OBJECTIVES``: ``"reach"`` the tables of the model's reward (it
+            needs a goal: ``Solution.winning`` holds the cells the ``"low"`` controller wins);
+            ``"safety"`` the safety games of :mod:`certq.solvers.safety`, in this process,
+            with ``solver`` "auto" or "game" and no ``iterations``. None (default): "reach" if
+            the model has a goal, else the tables of its reward.
         tol: stop value iteration when neither table moves by more than this in a sweep.
         iterations: run exactly this many sweeps from ``Backup.initial(init)`` instead: the
             k-th iterates of Theorem 3 (the residuals cost one more sweep).
@@ -53,7 +60,7 @@ def solve(abst: Abstraction, gamma: float, *, tol: float = 1e-9, iterations: int
     goal in either game. Its history holds ``steps_low`` and ``steps_high``, (n_cells,): the
     steps to the goal that ``v_low`` guarantees from every point of a cell and that ``v_high``
     allows at best (-1: never). Value iteration records each sweep's ``change_low`` and
-    ``change_high``.
+    ``change_high``, and for ``"reach"`` ``winning`` (``Solution.winning``).
     """
     solver = renamed(solver, method, "solver", "method", "auto")
     check_instance(abst, Abstraction, "abst")
@@ -63,7 +70,10 @@ def solve(abst: Abstraction, gamma: float, *, tol: float = 1e-9, iterations: int
     max_iterations = check_count(max_iterations, "max_iterations", 1)
     init = check_real(init, "init", finite=True)
     check_choice(solver, "solver", SOLVERS)
+    objective = _objective(abst, objective, solver, iterations)
     elsewhere = executor(backend, client)
+    if objective == "safety":
+        return solve_safety(abst, gamma, progress)
     if elsewhere is not None:
         sol = elsewhere.solve(abst, gamma, tol=tol, iterations=iterations, init=init,
                               max_iterations=max_iterations, solver=solver, progress=progress,
@@ -71,13 +81,39 @@ def solve(abst: Abstraction, gamma: float, *, tol: float = 1e-9, iterations: int
     else:
         sol = _solve_here(Backup(abst, gamma), solver, tol, iterations, init, max_iterations,
                           progress)
+    return _finish(sol, objective, tol, iterations, max_iterations)
+
+
+def _finish(sol: Solution, objective: str | None, tol: float, iterations: int | None,
+            max_iterations: int) -> Solution:
+    """Warn (for :func:`solve`'s caller) when ``max_iterations`` stopped value iteration short
+    of ``tol``; for ``"reach"``, record the cells the ``"low"`` controller wins where the game's
+    steps do not already say (``Solution.winning``)."""
     if iterations is None and sol.solver == "vi" and \
             max(sol.residual_low, sol.residual_high) > tol:
         warnings.warn(f"value iteration stopped at max_iterations={max_iterations} with "
                       f"residuals {sol.residual_low:.3g} (low) and {sol.residual_high:.3g} "
                       f"(high), above tol={tol:g}; use sound_low / sound_high, or raise "
-                      f"max_iterations", RuntimeWarning, stacklevel=2)
+                      f"max_iterations", RuntimeWarning, stacklevel=3)
+    if objective == "reach" and "steps_low" not in sol.history:
+        low = policy(sol.q_low, sol.q_high, "low")
+        sol.history["winning"] = policy_steps(sol.abstraction, low) >= 0
     return sol
+
+
+def _objective(abst: Abstraction, objective: str | None, solver: str,
+               iterations: int | None) -> str | None:
+    """The objective :func:`solve` solves, its arguments checked against it."""
+    if objective is None:
+        return "reach" if abst.model.goal is not None else None
+    check_choice(objective, "objective", OBJECTIVES)
+    if objective == "reach" and abst.model.goal is None:
+        raise ValueError(f"objective='reach' needs a goal; the model {abst.model.name!r} has "
+                         f"none")
+    if objective == "safety" and (solver == "vi" or iterations is not None):
+        raise ValueError("objective='safety' is solved by its game: solver='vi' and "
+                         "iterations= do not apply")
+    return objective
 
 
 def _solve_here(backup: Backup, solver: str, tol: float, iterations: int | None, init: float,
