@@ -44,7 +44,7 @@ def _counts(lo: np.ndarray, hi: np.ndarray, counts: object, widths: object, what
     if w.shape != (dim,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
         raise ValueError(f"{width_name} must be {dim} positive finite widths, got {widths!r}")
     # The widest cells that fit a whole number of times and are no wider than asked.
-    wanted = [max(1, (h - l) / x) for l, h, x in zip(lo, hi, w)]
+    wanted = [max(1.0, float((h - l) / x)) for l, h, x in zip(lo, hi, w)]
     if math.prod(wanted) > MAX_CELLS:
         return _at_most_max([math.inf], what, width_name, widths)
     return _at_most_max([max(1, math.ceil(c - 1e-9)) for c in wanted], what, width_name, widths)
