@@ -4,6 +4,7 @@
     python tests/mutants/run.py --list          # what each mutant changes
     python tests/mutants/run.py --only locate-strict --only bellman-low-nearest
     python tests/mutants/run.py --jobs 2 --write-docs   # the table of docs/testing.md
+    python tests/mutants/run.py --rounding-calls --write-docs   # each up()/down() removed
 
 Each mutant is applied to a fresh copy of the working tree (the files ``git ls-files`` lists,
 tracked or new and not ignored, as they are on disk: the repository itself is never written),
@@ -12,9 +13,10 @@ that copy, the mutant's likeliest killers first. A mutant is "killed" when a tes
 the failing test is checked to pass on an unmutated copy; "survived" when the whole suite
 passes; "stale" when a patch's search text no longer matches; "broken" when the mutant does not
 import or a mutated kernel does not compile; "twin only" when a mutant marked ``twins`` is
-caught by a twin comparison alone. Compiled kernels go to a cache of this run (seeded from the
-user's cache, keyed by source hash, so a mutated kernel always compiles fresh). The exit status
-is 0 when every mutant run was killed.
+caught by a twin comparison alone. ``--rounding-calls`` runs the generated family of
+tests/mutants/sites.py instead (one mutant per use of ``up`` or ``down`` in certq). Compiled
+kernels go to a cache of this run (seeded from the user's cache, keyed by source hash, so a
+mutated kernel always compiles fresh). The exit status is 0 when every mutant run was killed.
 
 This is a script, not a test module: pytest does not collect it (no test_ prefix).
 """
@@ -37,10 +39,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from catalog import MUTANTS, TWIN_TESTS, Mutant
+from sites import rounding_mutants
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs" / "testing.md"
-BEGIN, END = "<!-- mutants: begin -->", "<!-- mutants: end -->"
+MARKERS = {False: ("<!-- mutants: begin -->", "<!-- mutants: end -->"),
+           True: ("<!-- rounding calls: begin -->", "<!-- rounding calls: end -->")}
+"""The section of docs/testing.md of each family (hand-made, or ``--rounding-calls``)."""
 KERNELS = ("successors.c", "solve_kernel.c", "learn_kernel.c")
 
 
@@ -149,9 +154,8 @@ def last_module(output: str) -> str:
 # ----------------------------------------------------------------------------- one run
 @dataclass
 class Run:
-    """What every mutant shares: the files, the run's directory and cache, the options."""
+    """What every mutant shares: the run's directory and cache, the options."""
 
-    files: list[str]
     work: Path
     cache: Path
     timeout: float
@@ -162,7 +166,7 @@ class Run:
 
     def fresh(self, name: str) -> Path:
         dest = Path(tempfile.mkdtemp(prefix=f"{name}-", dir=self.work))
-        copy_tree(self.files, dest)
+        copy_tree(tree_files(), dest)  # listed afresh: a file added since the start is copied
         return dest
 
     def passes_clean(self, node: str) -> bool:
@@ -236,13 +240,13 @@ def run_mutant(mutant: Mutant, run: Run) -> Result:
 
 
 # -------------------------------------------------------------------------- reporting
-def check_catalog() -> list[str]:
+def check_catalog(mutants: tuple[Mutant, ...]) -> list[str]:
     """Problems of the catalog itself: duplicate names, test files or twin tests that do not
     exist."""
     problems = []
-    names = [m.name for m in MUTANTS]
+    names = [m.name for m in mutants]
     problems += [f"duplicate mutant {n}" for n in sorted({n for n in names if names.count(n) > 1})]
-    for mutant in MUTANTS:
+    for mutant in mutants:
         problems += [f"{mutant.name}: no test file {f}" for f in mutant.first
                      if not (ROOT / f).is_file()]
     for twin in TWIN_TESTS:
@@ -261,23 +265,24 @@ def table(results: list[Result]) -> str:
     return "\n".join(rows)
 
 
-def write_docs(results: list[Result], command: str, minutes: float) -> None:
-    """Replace the table between the markers of docs/testing.md."""
+def write_docs(results: list[Result], command: str, minutes: float, generated: bool) -> None:
+    """Replace the table between the markers of the family's section of docs/testing.md."""
+    begin, end = MARKERS[generated]
     text = DOCS.read_text()
-    if BEGIN not in text or END not in text:
-        raise SystemExit(f"{DOCS} has no {BEGIN} ... {END} section")
+    if begin not in text or end not in text:
+        raise SystemExit(f"{DOCS} has no {begin} ... {end} section")
     killed = sum(r.status == "killed" for r in results)
-    body = (f"{BEGIN}\nLast run: {datetime.date.today().isoformat()}, `{command}`, "
+    body = (f"{begin}\nLast run: {datetime.date.today().isoformat()}, `{command}`, "
             f"{minutes:.0f} minutes: {killed} of {len(results)} mutants killed.\n\n"
-            f"{table(results)}\n{END}")
-    head, _, rest = text.partition(BEGIN)
-    DOCS.write_text(head + body + rest.partition(END)[2])
+            f"{table(results)}\n{end}")
+    head, _, rest = text.partition(begin)
+    DOCS.write_text(head + body + rest.partition(end)[2])
 
 
-def listing() -> str:
+def listing(mutants: tuple[Mutant, ...]) -> str:
     """Every mutant, its patches, and "STALE" where they no longer apply to the tree."""
     lines = []
-    for m in MUTANTS:
+    for m in mutants:
         why = patched(m, ROOT)[1]
         lines.append(f"{m.name}{'  [twins]' if m.twins else ''}: {m.what}"
                      + (f"\n    STALE: {why}" if why else ""))
@@ -309,6 +314,9 @@ def parse(argv: list[str]) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--list", action="store_true",
                     help="list the mutants (and the stale ones) and exit")
+    ap.add_argument("--rounding-calls", action="store_true",
+                    help="run the generated family instead: each use of up()/down() in certq "
+                         "removed (tests/mutants/sites.py)")
     ap.add_argument("--only", action="append", default=[], metavar="NAME",
                     help="run this mutant (repeat for several)")
     ap.add_argument("--jobs", type=int, default=1, help="mutants run at once (default 1)")
@@ -325,24 +333,25 @@ def parse(argv: list[str]) -> argparse.Namespace:
 
 def main(argv: list[str]) -> int:
     args = parse(argv)
-    problems = check_catalog()
+    family = rounding_mutants(ROOT) if args.rounding_calls else MUTANTS
+    problems = check_catalog(family)
     if problems:
         print("\n".join(problems), file=sys.stderr)
         return 2
     if args.list:
-        print(listing())
+        print(listing(family))
         return 0
-    unknown = sorted(set(args.only) - {m.name for m in MUTANTS})
+    unknown = sorted(set(args.only) - {m.name for m in family})
     if unknown or ((args.only or args.first_only) and args.write_docs):
         print(f"unknown mutants: {unknown}" if unknown else
               "--write-docs records a full run: leave out --only and --first-only",
               file=sys.stderr)
         return 2
-    chosen = [m for m in MUTANTS if not args.only or m.name in args.only]
+    chosen = [m for m in family if not args.only or m.name in args.only]
     work = Path(tempfile.mkdtemp(prefix="certq-mutants-"))
     t0 = time.perf_counter()
     try:
-        run = Run(tree_files(), work, work / "cache", args.timeout, args.keep, args.first_only)
+        run = Run(work, work / "cache", args.timeout, args.keep, args.first_only)
         seed_cache(run.cache)
         run.clean = run.fresh("clean")
         found = imports_copy(run.clean, run.cache)
@@ -359,7 +368,7 @@ def main(argv: list[str]) -> int:
     if args.json:
         args.json.write_text(json.dumps([asdict(r) for r in results], indent=1))
     if args.write_docs:
-        write_docs(results, command, (time.perf_counter() - t0) / 60)
+        write_docs(results, command, (time.perf_counter() - t0) / 60, args.rounding_calls)
     return 0 if all(r.status == "killed" for r in results) else 1
 
 

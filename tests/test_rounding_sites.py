@@ -1,0 +1,243 @@
+"""Rounding steps that only the rounding-call mutants found untested, against exact arithmetic.
+
+``python tests/mutants/run.py --rounding-calls`` removes each ``up``/``down`` of certq in turn;
+this module holds the tests written for the calls that survived the rest of the suite: each
+computes the rounded quantity again in ``fractions.Fraction`` arithmetic on inputs chosen so
+that a rounding to nearest lands on the wrong side, and asserts the sound side.
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import casadi as ca
+import mpmath as mp
+import numpy as np
+import pytest
+
+import certq
+from certq.abstraction import enclosures
+from certq.abstraction.slab import Slab
+from certq.certificate import apriori
+from certq.inclusion import float_bound as fb
+from certq.inclusion import float_error as fe
+
+
+def exact(x: float) -> Fraction:
+    return Fraction(float(x))
+
+
+def exact_all(a: np.ndarray) -> list[Fraction]:
+    return [exact(x) for x in np.ravel(a)]
+
+
+# ------------------------------------------------------------------ the enclosure path
+def _decimal_model(rng: np.random.Generator) -> certq.Model:
+    """A map with decimal coefficients (affine, and one product x0 x1): its float margins are
+    a few ulps of the outputs, not a multiple of an ulp of the radii, so radius + margin
+    rounds."""
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    a = rng.integers(1, 100, 4) / 100.0 * rng.choice([-1, 1], 4)
+    b = rng.integers(1, 100, 2) / 100.0
+    f = ca.vertcat(a[0] * x[0] + a[1] * x[1] + b[0] * u - 0.1,
+                   a[2] * x[0] * x[1] + a[3] * x[1] - b[1] * u + 0.3)
+    return certq.Model(x, u, f, state_bounds=([-0.3, 0.1], [0.7, 0.4]),
+                       input_bounds=([-1.0], [1.0]), name="decimal")
+
+
+@pytest.mark.parametrize("method", ["jacobian", "hybrid", "lipschitz", "local-lipschitz"])
+def test_radius_widened_by_the_float_margin_is_never_below_their_exact_sum(
+        method: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The box around the centre has radius r + e (r the method's radius of the real map, e
+    the bound on |Model.step - f|), rounded up: to nearest it falls below the exact sum on a
+    share of the pairs, and the float step may then leave the box by that much."""
+    seen: list[list[np.ndarray]] = []
+    around = enclosures._around_centre
+
+    def spy(model, rows, inputs, radii):
+        seen.append(radii)
+        return around(model, rows, inputs, radii)
+
+    monkeypatch.setattr(enclosures, "_around_centre", spy)
+    rng = np.random.default_rng(31)
+    checked = 0
+    for _ in range(4):
+        model = _decimal_model(rng)
+        abst = certq.abstract(model, cells=(6, 5), inputs=(3,), enclosure=method)
+        ball = None if method != "lipschitz" else (*abst.lipschitz, 0.0, abst.info["eta"],
+                                                   abst.info["mu"], 0.0)
+        rows = Slab.of(abst.grid, 0, abst.grid.shape[0])
+        seen.clear()
+        enclosures.successor_boxes(model, rows, abst.inputs, method, ball)
+        radii = enclosures._RADII[method](model, rows, abst.inputs, ball)
+        margins = enclosures._float_margins(model, rows, abst.inputs)
+        for widened, r, e in zip(seen[0], radii, margins):
+            assert np.all(np.isfinite(e)) and np.any(e > 0)
+            shape = np.broadcast_shapes(np.shape(widened), np.shape(r), np.shape(e))
+            for w, rr, ee in zip(*(exact_all(np.broadcast_to(v, shape))
+                                   for v in (widened, r, e))):
+                assert w >= rr + ee
+                checked += 1
+    assert checked > 0
+
+
+# ----------------------------------------------------------- the float-error rules
+def _ragged(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Positive values that round badly: decimal fractions at several scales, and values a
+    few ulps from 1 and from powers of two."""
+    dec = rng.integers(1, 10 ** 4, n) / 10.0 ** rng.integers(0, 6, n)
+    near = np.ldexp(1.0 - rng.integers(1, 64, n) * 2.0 ** -53, rng.integers(-8, 8, n))
+    return np.concatenate([dec, near, dec * 1e-9, near * 3.0])
+
+
+def test_error_sums_products_quotients_and_roots_are_on_the_sound_side() -> None:
+    """The arithmetic every error rule is built of: sums, products and quotients rounded up,
+    square roots rounded each way."""
+    rng = np.random.default_rng(41)
+    a, b, c = (_ragged(rng, 200) for _ in range(3))
+    for x, y, z, s in zip(a, b, c, exact_all(fe.total(a, b, c))):
+        assert s >= exact(x) + exact(y) + exact(z)
+    for x, y, p, q in zip(a, b, exact_all(fe.times(a, b)), exact_all(fe._over(a, b))):
+        assert p >= exact(x) * exact(y) and q >= exact(x) / exact(y)
+    for x, lo, hi in zip(a, exact_all(fe._sqrt_down(a)), exact_all(fe._sqrt_up(a))):
+        assert 0 <= lo and lo * lo <= exact(x) <= hi * hi
+
+
+def _unit(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Magnitudes in [0, 1): decimals, values a few ulps below 1 (where 1 - m^2 is small and
+    the rounding of m^2 a large share of it), and values whose m^2 is near 1/2 (where 1 - m^2
+    rounds, up at half its ties)."""
+    dec = rng.integers(0, 10 ** 4, n) / 10.0 ** 4
+    near = 1.0 - rng.integers(1, 2 ** 12, n) * 2.0 ** -53
+    half = np.sqrt(0.5) + np.arange(-300, 300) * 2.0 ** -53
+    return np.concatenate([dec, near, np.sqrt(near), half])
+
+
+def test_slopes_bound_the_exact_derivative() -> None:
+    """Each smooth function's bound of |f'| over an interval, against the exact formula its
+    docstring states, on intervals whose ends round badly."""
+    rng = np.random.default_rng(42)
+    m = _unit(rng, 300)
+    wide = (-m, m)  # magnitude m, least magnitude 0
+    big = _ragged(rng, 100)
+    out_big = (big * 0.5, big)
+    M, B = exact_all(m), exact_all(big)
+    for r, x in zip(exact_all(fe._slope_expm1(None, out_big)), B):
+        assert r >= x + 1
+    for r, x in zip(exact_all(fe._slope_sinh(None, out_big)), B):
+        assert r >= x + 1
+    for r, x in zip(exact_all(fe._slope_trig(None, (m, m))), M):
+        assert r >= 0 and r * r >= 1 - x * x
+    for r, x in zip(exact_all(fe._slope_tanh(None, (m, m))), M):
+        assert r >= 1 - x * x
+    for r, x in zip(exact_all(fe._slope_tan(None, (-big, big))), B):
+        assert r >= 1 + x * x
+    low = np.concatenate([-_unit(rng, 100) * 0.9, -0.5 + np.arange(1, 600) * 2.0 ** -54,
+                          _ragged(rng, 100)])  # 1 + x rounds, up at ties near 1/2
+    for r, x in zip(exact_all(fe._slope_log1p((low, low + 1.0), None)), exact_all(low)):
+        assert r * (1 + x) >= 1
+    for r, x in zip(exact_all(fe._slope_asin(wide, None)), M):
+        assert x == 1 or r * r * (1 - x * x) >= 1
+    for r, x in zip(exact_all(fe._slope_atanh(wide, None)), M):
+        assert x == 1 or r * (1 - x * x) >= 1
+    above = np.concatenate([1.0 + big, 1.0 + m[m > 0], np.ldexp(1.0 + m, 53)])
+    for r, x in zip(exact_all(fe._slope_acosh((above, above + 1.0), None)), exact_all(above)):
+        assert r * r * (x * x - 1) >= 1
+
+
+def test_hoelder_bound_of_asin_and_the_atan2_and_power_rules_bound_their_formulas() -> None:
+    """pi sqrt(e/2) for asin; (e_y + e_x) / |p| plus libm's error for atan2; the mean-value
+    bound |b| a^b / a e_a + a^b |log a| e_b plus libm's error for a**b."""
+    with mp.workdps(60):
+        pi = Fraction(mp.nstr(mp.pi, 55))  # within 1e-54 of pi
+    rng = np.random.default_rng(43)
+    e = np.concatenate([_ragged(rng, 200) * 1e-12,
+                        np.arange(1, 64) * fe.TINY])  # subnormal: e / 2 rounds
+    for r, x in zip(exact_all(fe._holder_asin(e)), exact_all(e)):
+        assert r >= 0 and r * r >= pi * pi * x / 2
+    mx, my = _ragged(rng, 50), _ragged(rng, 50)
+    ex, ey = (_ragged(rng, 50) * 1e-16 for _ in range(2))
+    out = (np.full(mx.size, 0.1), np.full(mx.size, 0.7))
+    lib = exact_all(fe.library(out))
+    got = exact_all(fe.atan2([(my, my * 2), (mx, mx * 2)], [ey, ex], out))
+    for r, x, y, a, b, ell in zip(got, *(exact_all(v) for v in (mx, my, ex, ey)), lib):
+        bound = a + b  # (e_y + e_x) / |p| <= r - ell, squared
+        assert r >= ell and (r - ell) ** 2 * (x * x + y * y) >= bound * bound
+
+
+def test_power_rules_bound_their_formulas() -> None:
+    """x**n: |n| max|x|^(n-1) (n > 0) and |n| / min|x|^(1-n) (n < 0); a**b: the mean-value
+    bound |b| f / a e_a + f max(a - 1, 1/a - 1) e_b plus libm's error, f = max |a**b|."""
+    rng = np.random.default_rng(44)
+    lo = _ragged(rng, 60) + 0.5
+    hi = lo * 1.5
+    L, H = exact_all(lo), exact_all(hi)
+    for n in (2, 3, 5, 7, -1, -2, -3, -6):
+        got = exact_all(fe._integer_slope((lo, hi), n))
+        for r, x, y in zip(got, L, H):
+            assert r >= (abs(n) * y ** (n - 1) if n > 0 else abs(n) / x ** (1 - n))
+    b = (np.full(lo.size, 0.3), np.full(lo.size, 1.7))
+    out = (lo ** 0.3 * 0.99, hi ** 1.7 * 1.01)
+    e = [_ragged(rng, 60) * 1e-15 for _ in range(2)]
+    got = exact_all(fe.power([(lo, hi), b], e, out))
+    lib = exact_all(fe.library(out))
+    f_max = exact_all(fe.magnitude(out))
+    for r, x, y, f, ea, eb, ell in zip(got, L, H, f_max, *map(exact_all, e), lib):
+        log_max = max(y - 1, 1 / x - 1, Fraction(0))
+        assert r >= exact(1.7) * f / x * ea + f * log_max * eb + ell
+
+
+def test_the_width_that_caps_an_error_bound_is_never_below_the_exact_width() -> None:
+    """Both the real and the float value lie in V = [lo, hi], so hi - lo bounds the error: the
+    cap must be that width rounded up."""
+    rng = np.random.default_rng(45)
+    lo, hi = -_ragged(rng, 100), _ragged(rng, 100) * 3.0
+    value = (lo, hi, np.zeros(lo.size, bool), np.zeros(lo.size, bool))
+    capped = fb._settled(np.full(lo.size, np.inf), value, [np.zeros(lo.size)])
+    for c, a, b in zip(exact_all(capped), exact_all(lo), exact_all(hi)):
+        assert c >= b - a
+
+
+# ------------------------------------------------------------------- the certificates
+def test_corrected_bound_takes_each_reward_gap_rounded_up(monkeypatch: pytest.MonkeyPatch
+                                                          ) -> None:
+    """eps_corrected's Dg = g_high - g_low per pair enters the recursion unrounded after it
+    (the single-successor term is its maximum): it must not fall below the exact gap."""
+    seen: list = []
+    coefficients = apriori._Coefficients
+
+    def spy(dg, *rest):
+        seen.append(dg)
+        return coefficients(dg, *rest)
+
+    monkeypatch.setattr(apriori, "_Coefficients", spy)
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    f = ca.vertcat(0.2 + 0.5 * (x[0] - 0.2) + 0.01 * x[1] * u,  # maps the box into itself
+                   0.25 + 0.5 * (x[1] - 0.25) + 0.02 * x[0])
+    model = certq.Model(x, u, f, state_bounds=([-0.3, 0.1], [0.7, 0.4]),
+                        input_bounds=([-1.0], [1.0]), reward=0.3 * x[0] - 0.7 * x[1] * u + 0.1,
+                        name="gaps")
+    abst = certq.abstract(model, cells=(7, 5), inputs=(3,))
+    assert np.isfinite(apriori.eps_corrected(abst, 0.9, 5).epsilon)
+    has = np.diff(abst.indptr) > 0
+    g_lo, g_hi = abst.g_low.reshape(-1)[has], abst.g_high.reshape(-1)[has]
+    assert len(seen) == 1 and seen[0].size == g_lo.size
+    for d, a, b in zip(exact_all(seen[0]), exact_all(g_lo), exact_all(g_hi)):
+        assert d >= b - a
+
+
+# ------------------------------------------------------------------------- the model
+def test_disturbance_half_widths_reach_both_ends_of_the_box() -> None:
+    """Every w of the disturbance box lies within the half-widths of its float centre: they
+    are max(c - lo, hi - c) rounded up, inexact for decimal bounds."""
+    rng = np.random.default_rng(46)
+    x, u, w = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("w", 3)
+    for _ in range(40):
+        lo = -rng.integers(1, 1000, 3) / 10.0 ** rng.integers(1, 4, 3)
+        hi = lo + rng.integers(1, 1000, 3) / 10.0 ** rng.integers(1, 4, 3)
+        model = certq.Model(x, u, x + w[0] * u + w[1] - w[2], state_bounds=([-1.0], [1.0]),
+                            input_bounds=([0.0], [1.0]), w=w, disturbance_bounds=(lo, hi),
+                            name="disturbed")
+        c, h = model.disturbance_centre, model.disturbance_half_widths
+        for a, b, m, r in zip(*(exact_all(v) for v in (lo, hi, c, h))):
+            assert r >= max(m - a, b - m)
