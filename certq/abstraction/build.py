@@ -148,7 +148,7 @@ def _builder(model: Model, grid: Grid, inp: InputSet, enclosure: str,
     if enclosure in ("lipschitz", "local-lipschitz"):
         info["eta"] = float(max(np.max(h) for h in grid.half_widths))
         info["mu"] = float(np.max(inp.half_widths)) if inp.half_widths.size else 0.0
-        info["omega"] = float(np.max(model.disturbance_half_widths, initial=0.0))
+        info["omega"] = model.disturbance_radius
     if enclosure == "lipschitz":
         consts = lipschitz if lipschitz is not None else \
             ball_constants(model, inp, builder.slabs(0, grid.shape[0]))

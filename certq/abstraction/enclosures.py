@@ -41,7 +41,8 @@ import numpy as np
 from certq.abstraction.grid import InputSet
 from certq.abstraction.slab import Slab, broadcast_shape
 from certq.inclusion import (FloatErrorBound, GridBounds, GridTape, bounds_of,
-                             differentiable_form, down, grid_tape, may_be_undefined, may_jump, up)
+                             differentiable_form, down, grid_inputs, grid_tape, may_be_undefined,
+                             may_jump, up)
 from certq.model import Model
 
 METHODS = ("jacobian", "interval", "hybrid", "lipschitz", "local-lipschitz")
@@ -141,12 +142,7 @@ def _float_margins(model: Model, rows: Slab, inputs: InputSet) -> list[np.ndarra
              for e, lo, hi in zip(margins, *model.state_bounds)]
     if all(np.all(ok) for ok in small):
         return margins
-    boxes = [(lo.reshape(broadcast_shape(k, nd, lo.size)), hi.reshape(broadcast_shape(k, nd,
-                                                                                      hi.size)))
-             for k, (lo, hi) in enumerate(rows.boxes)]
-    boxes += [(in_lo[:, j].reshape(shape), in_hi[:, j].reshape(shape))
-              for j in range(in_lo.shape[1])]
-    finer = _float_error_bound(model)(boxes)
+    finer = _float_error_bound(model)(grid_inputs(rows.boxes + [(in_lo, in_hi)]))
     return [np.where(ok, e, np.minimum(e, f)) for e, f, ok in zip(margins, finer, small)]
 
 
@@ -223,7 +219,7 @@ def _local_lipschitz_radii(model: Model, rows: Slab, inputs: InputSet,
     jac, columns = _jacobian_bounds(model, rows, inputs)
     eta = np.float64(max(np.max(h) for h in rows.half_widths))
     mu = np.float64(np.max(inputs.half_widths)) if inputs.half_widths.size else 0.0
-    omega = np.float64(np.max(model.disturbance_half_widths, initial=0.0))
+    omega = np.float64(model.disturbance_radius)
     w_first = columns - model.p
     r = _scaled_sum([(_row_sum_max(jac, n, range(n)), eta),
                      (_row_sum_max(jac, n, range(n, w_first)), np.float64(mu)),

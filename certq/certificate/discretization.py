@@ -73,7 +73,7 @@ class _Request:
         """eps_apriori of cells of half-width eta and input cells of half-width mu."""
         return eps_apriori(self.lipschitz, self.gamma, self.horizon, eta, mu, L_A=self.L_A,
                            reward_magnitude=self.reward_magnitude,
-                           omega=float(np.max(self.model.disturbance_half_widths, initial=0.0)))
+                           omega=self.model.disturbance_radius)
 
 
 def select_discretization(model: Model, epsilon: float, gamma: float, horizon: int | None,

@@ -7,11 +7,11 @@ In the infinity norm of the paper (Assumptions 1 and 2):
 * for a model with disturbances, ``L_fw`` and ``L_gw`` alike in w (0 without);
 
 the sup over the state box times the input box times the disturbance box (the disturbance box
-enters whole, as one box, so every constant holds for every w). Each sup is bounded by evaluating the interval
-Jacobian (of :func:`certq.inclusion.differentiable_form`, so clipping by fmin/fmax costs the
-hull of its branches) over every box of a moderate grid and taking the largest row sum: the
-grid's boxes cover the domain, so the maximum over them is a sound bound of the sup, and the
-mean-value inequality on the convex box turns it into a Lipschitz constant.
+enters whole, as one box, so every constant holds for every w). Each sup is bounded by
+evaluating the interval Jacobian (of :func:`certq.inclusion.differentiable_form`, so clipping
+by fmin/fmax costs the hull of its branches) over every box of a moderate grid and taking the
+largest row sum: the grid's boxes cover the domain, so the maximum over them is a sound bound
+of the sup, and the mean-value inequality on the convex box turns it into a Lipschitz constant.
 
 A map that may jump is not Lipschitz: where the interval image of f or g flags a possible jump
 on some box (an undecided comparison, if_else, floor, ...) or an undefined point, the constant

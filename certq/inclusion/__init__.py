@@ -10,7 +10,8 @@ bound on a tape's float rounding error (``float_error`` its rules, ``float_bound
 walker) and the tape queries and rewrites (``forms``).
 """
 
-from certq.inclusion.bounds import GridBounds, GridTape, bound_on_grid, bounds_of, grid_tape
+from certq.inclusion.bounds import (GridBounds, GridTape, bound_on_grid, bounds_of, grid_inputs,
+                                    grid_tape)
 from certq.inclusion.evaluate import (Bound, IntervalFunction, UnsupportedOperation,
                                       check_supported)
 from certq.inclusion.float_bound import FloatErrorBound
@@ -20,5 +21,5 @@ from certq.inclusion.ops import SUPPORTED_OPS, op_name
 
 __all__ = ["SUPPORTED_OPS", "Bound", "FloatErrorBound", "GridBounds", "GridTape",
            "IntervalFunction", "UnsupportedOperation", "bound_on_grid", "bounds_of",
-           "check_supported", "differentiable_form", "down", "grid_tape", "may_be_undefined",
-           "may_jump", "op_name", "tape_ops", "up"]
+           "check_supported", "differentiable_form", "down", "grid_inputs", "grid_tape",
+           "may_be_undefined", "may_jump", "op_name", "tape_ops", "up"]

@@ -88,19 +88,27 @@ def bounds_of(tape: GridTape, boxes: Sequence[Pair]) -> GridBounds:
     tape is evaluated over the distinct boxes of the axes it depends on, then broadcast.
     """
     grid_shape = tuple(int(np.shape(b[0])[0]) for b in boxes)
+    rows = tape.shape[0]
+    out = GridBounds({}, {}, {}, {}, tape.shape, grid_shape)
+    for (flat, _), b in zip(tape.fn.positions, tape.fn(grid_inputs(boxes))):
+        key = (flat % rows, flat // rows)
+        out.lo[key], out.hi[key] = b.lo, b.hi
+        out.jump[key], out.undefined[key] = b.jump, b.undefined
+    return out
+
+
+def grid_inputs(boxes: Sequence[Pair]) -> list[Pair]:
+    """The scalar inputs of a tape over the product grid of per-axis boxes: ``boxes[k] = (lo,
+    hi)`` of shape (K_k, d_k) gives d_k pairs, each long only along grid axis k, so that a node
+    is evaluated over the distinct boxes of the axes it depends on and broadcasts over the rest."""
+    grid_shape = tuple(int(np.shape(b[0])[0]) for b in boxes)
     nd = len(boxes)
     inputs = []
     for k, (lo, hi) in enumerate(boxes):
         shape = tuple(grid_shape[k] if i == k else 1 for i in range(nd))
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
         inputs += [(lo[:, j].reshape(shape), hi[:, j].reshape(shape)) for j in range(lo.shape[1])]
-    rows = tape.shape[0]
-    out = GridBounds({}, {}, {}, {}, tape.shape, grid_shape)
-    for (flat, _), b in zip(tape.fn.positions, tape.fn(inputs)):
-        key = (flat % rows, flat // rows)
-        out.lo[key], out.hi[key] = b.lo, b.hi
-        out.jump[key], out.undefined[key] = b.jump, b.undefined
-    return out
+    return inputs
 
 
 @lru_cache(maxsize=64)

@@ -170,6 +170,11 @@ class Model:
         h.setflags(write=False)
         return h
 
+    @property
+    def disturbance_radius(self) -> float:
+        """omega: the largest of :attr:`disturbance_half_widths`, 0 without disturbances."""
+        return float(np.max(self.disturbance_half_widths, initial=0.0))
+
     def with_disturbances(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Input boxes (K, m) with the disturbance box appended: the (K, m + p) boxes of
         :attr:`input_axis`, so that every bound over them holds for every w."""
