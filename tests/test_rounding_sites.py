@@ -187,6 +187,61 @@ def test_power_rules_bound_their_formulas() -> None:
         assert r >= exact(1.7) * f / x * ea + f * log_max * eb + ell
 
 
+def _magnitudes(rng: np.random.Generator, n: int, lo: int, hi: int) -> np.ndarray:
+    """Positives from 2^lo to 2^hi: powers of two a few half-ulps off, random mantissas and
+    decimals (their squares and sums round in every way, and overflow near 2^512)."""
+    p2 = np.ldexp(1.0, rng.integers(lo, hi, n))
+    return np.concatenate([p2 + rng.integers(-40, 40, n) * np.spacing(p2) / 2,
+                           np.ldexp(rng.random(n) + 1.0, rng.integers(lo, hi, n)),
+                           rng.integers(1, 10 ** 6, n) / 10.0 ** rng.integers(0, 8, n)])
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered")
+def test_squares_under_a_root_are_bounded_below() -> None:
+    """atan2's x^2 + y^2 and acosh's x^2 - 1 enter a root rounded down: never above the
+    exact value, even where a square or the sum overflows (inf must become MAX, not stay)."""
+    rng = np.random.default_rng(47)
+    x = np.concatenate([_magnitudes(rng, 3000, -500, 520),
+                        [4.5342972095483416e-68, 5.641866999796078e+61, 1e154, 2.0 ** 511]])
+    y = np.concatenate([x[:6000] * rng.random(6000), _magnitudes(rng, 1000, -30, 30),
+                        [2.4186942812293594e-68, 4.4017449319364013e+61, 1e154, 2.0 ** 511]])
+    for r, a, b in zip(fe._sum_of_squares_down(x, y), x, y):
+        assert np.isfinite(r) and exact(r) <= exact(a) ** 2 + exact(b) ** 2
+    t = np.concatenate([1.0 + _magnitudes(rng, 2000, -60, 0), _magnitudes(rng, 2000, 0, 600),
+                        2.0 ** 53 + 2.0 * np.arange(-8, 64)])
+    for r, a in zip(fe._square_minus_one_down(t), t):
+        assert np.isfinite(r) and exact(r) <= max(exact(a) ** 2 - 1, Fraction(0))
+
+
+def test_the_power_rule_bounds_its_ratio_and_logarithm() -> None:
+    """s f / lo rounded up, and max(hi - 1, 1/lo - 1, 0), which bounds |log a| on [lo, hi]:
+    hi - 1 rounds down past 2^53 and 1/lo - 1 below 2^-53."""
+    rng = np.random.default_rng(48)
+    s, f, lo = (_magnitudes(rng, 1500, -30, 30) for _ in range(3))
+    for r, a, b, c in zip(fe._scaled_ratio(s, f, lo), s, f, lo):
+        assert exact(r) >= exact(a) * exact(b) / exact(c)
+    lo = _magnitudes(rng, 4000, -80, 80)
+    hi = np.concatenate([lo[:4000] * (1.0 + rng.random(4000)), lo[4000:]])
+    lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+    for r, a, b in zip(fe._log_bound(lo, hi), lo, hi):
+        assert exact(r) >= max(exact(b) - 1, 1 / exact(a) - 1, Fraction(0))
+
+
+def test_slopes_hold_on_every_float_near_their_critical_points() -> None:
+    """The slopes of sin and cos, asin and acos, and atanh take 1 - m^2 without rounding it
+    (the docstrings say why): every float within 2^13 of sqrt(1/2), 1/2 and 1, where the
+    difference and its root round worst, checked exactly."""
+    m = np.concatenate([c + np.arange(-2 ** 13, 2 ** 13) * np.spacing(c)
+                        for c in (np.sqrt(0.5), 0.5, 1.0, np.sqrt(0.25 + 2.0 ** -30))])
+    m = m[(m >= 0) & (m < 1)]  # at 1 both asin's and atanh's slopes are inf
+    wide = (-m, m)
+    for x, trig, asin, atanh in zip(exact_all(m), exact_all(fe._slope_trig(None, (m, m))),
+                                    exact_all(fe._slope_asin(wide, None)),
+                                    exact_all(fe._slope_atanh(wide, None))):
+        assert trig * trig >= 1 - x * x
+        assert asin * asin * (1 - x * x) >= 1 and atanh * (1 - x * x) >= 1
+
+
 def test_the_width_that_caps_an_error_bound_is_never_below_the_exact_width() -> None:
     """Both the real and the float value lie in V = [lo, hi], so hi - lo bounds the error: the
     cap must be that width rounded up."""
@@ -224,6 +279,17 @@ def test_corrected_bound_takes_each_reward_gap_rounded_up(monkeypatch: pytest.Mo
     assert len(seen) == 1 and seen[0].size == g_lo.size
     for d, a, b in zip(exact_all(seen[0]), exact_all(g_lo), exact_all(g_hi)):
         assert d >= b - a
+
+
+def test_the_table_bound_is_above_every_iterate() -> None:
+    """|init| + g / (1 - gamma), whose spacing sizes the rounding margin: 1 - gamma must be
+    rounded down, which it is not by nearest rounding for gamma < 1/2."""
+    rng = np.random.default_rng(49)
+    for gamma in rng.random(2000) * 0.5:
+        g = float(np.ldexp(1.0 - gamma, int(rng.integers(-20, 20))))
+        init = float(rng.integers(0, 3)) * g
+        bound = exact(apriori.table_bound(g, init, gamma))
+        assert bound >= exact(init) + exact(g) / (1 - exact(gamma))
 
 
 # ------------------------------------------------------------------------- the model

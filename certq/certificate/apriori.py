@@ -172,10 +172,15 @@ class CorrectedBound:
     reason: str = ""  # why it is inf; "" when it applies
 
 
+def table_bound(g_abs: float, init: float, gamma: float) -> float:
+    """|init| + g_abs / (1 - gamma) rounded up: a bound of |q| over every iterate."""
+    return add_up(abs(init), div_up(g_abs, float(down(1.0 - gamma))))
+
+
 def _rounding_margin(g_abs: float, init: float, gamma: float) -> float:
     """Per sweep, what outward rounding may add to a table entry: 4 ulps of max |q|; inf when
     max |q| overflows (its spacing is nan, and a nan margin made the bound 0 or an error)."""
-    q_max = add_up(abs(init), div_up(g_abs, float(down(1.0 - gamma))))
+    q_max = table_bound(g_abs, init, gamma)
     if not math.isfinite(q_max):
         return math.inf
     return 4.0 * float(np.spacing(np.float64(q_max)))
@@ -247,7 +252,9 @@ class _Coefficients:
         if math.isinf(c):
             return math.inf if np.any(w > 0) else float(np.max(dg))
         with np.errstate(over="ignore"):
-            vals = up(dg + np.where(w == 0, 0.0, up(c * w)))
+            # one up(): dg >= 0 and c w >= 0, so up(dg + fl(c w)) >= dg + c w (_slope_tan's
+            # argument in certq.inclusion.float_error)
+            vals = up(dg + np.where(w == 0, 0.0, c * w))
         return float(np.max(vals))
 
 

@@ -58,8 +58,10 @@ def rounded(out: Pair) -> Array:
 
 
 def library(out: Pair) -> Array:
-    """The error of a library function whose float result lies in ``out``: LIBM_ULPS ulps."""
-    return up(LIBM_ULPS * _ulp(out))
+    """The error of a library function whose float result lies in ``out``: LIBM_ULPS ulps.
+
+    Exact without rounding: LIBM_ULPS is 8 and a spacing a power of two, at most 2^971."""
+    return LIBM_ULPS * _ulp(out)
 
 
 def total(*terms: Array) -> Array:
@@ -175,9 +177,14 @@ def _slope_cosh(a: Pair, out: Pair) -> Array:
 
 
 def _slope_trig(a: Pair, out: Pair) -> Array:
-    """sin, cos: |f'| = sqrt(1 - f^2) <= sqrt(1 - min|f|^2)."""
+    """sin, cos: |f'| = sqrt(1 - f^2) <= sqrt(1 - min|f|^2).
+
+    d = down(m m) <= m^2 needs no rounding in 1 - d: it is exact for d >= 1/2 (Sterbenz), and
+    for d < 1/2 its nearest rounding is at most 2^-54 below, which moves the root, at least
+    sqrt(1/2), by at most 0.71 * 2^-54; _sqrt_up puts its result at least half an ulp
+    (2^-54) above the root of what it is given."""
     m = np.minimum(least_magnitude(out), 1.0)
-    return np.minimum(_sqrt_up(up(1.0 - down(m * m))), 1.0)
+    return np.minimum(_sqrt_up(1.0 - down(m * m)), 1.0)
 
 
 def _slope_tanh(a: Pair, out: Pair) -> Array:
@@ -187,9 +194,11 @@ def _slope_tanh(a: Pair, out: Pair) -> Array:
 
 
 def _slope_tan(a: Pair, out: Pair) -> Array:
-    """tan: f' = 1 + f^2."""
+    """tan: f' = 1 + f^2, rounded up by one up(): for floats a >= 0 and a real p >= 0,
+    up(a + fl(p)) >= a + p, as fl(p) is at most half an ulp of fl(p) below p, the sum's
+    rounding at most half an ulp of the sum, and up() adds a whole one."""
     m = magnitude(out)
-    return up(1.0 + up(m * m))
+    return up(1.0 + m * m)
 
 
 def _slope_log(a: Pair, out: Pair) -> Array:
@@ -203,21 +212,35 @@ def _slope_log1p(a: Pair, out: Pair) -> Array:
 
 
 def _slope_asin(a: Pair, out: Pair) -> Array:
-    """asin, acos: |f'| = 1/sqrt(1 - x^2) <= 1/sqrt(1 - max|x|^2)."""
+    """asin, acos: |f'| = 1/sqrt(1 - x^2) <= 1/sqrt(1 - max|x|^2).
+
+    The denominator needs no rounding of 1 - up(m m), as in :func:`_slope_trig` mirrored:
+    exact from 1/2 on, at most 2^-54 above below it, which _sqrt_down's half ulp covers."""
     m = magnitude(a)
-    return _over(np.ones(()), _sqrt_down(down(1.0 - up(m * m))))
+    return _over(np.ones(()), _sqrt_down(1.0 - up(m * m)))
 
 
 def _slope_acosh(a: Pair, out: Pair) -> Array:
     """acosh: f' = 1/sqrt(x^2 - 1) <= 1/sqrt((min x - 1)(min x + 1))."""
-    lo = a[0]
-    return _over(np.ones(()), _sqrt_down(down(np.maximum(down(lo - 1.0), 0.0) * down(lo + 1.0))))
+    return _over(np.ones(()), _sqrt_down(_square_minus_one_down(a[0])))
+
+
+def _square_minus_one_down(x: Array) -> Array:
+    """A lower bound of max(x^2 - 1, 0), as (x - 1)(x + 1).
+
+    x - 1 needs no rounding: it is exact for x < 2^53 (x and 1 are multiples of x's spacing,
+    as is the result), and beyond it rounds to x at most while down(x + 1) <= x - 2."""
+    return down(np.maximum(x - 1.0, 0.0) * down(x + 1.0))
 
 
 def _slope_atanh(a: Pair, out: Pair) -> Array:
-    """atanh: f' = 1/(1 - x^2) <= 1/(1 - max|x|^2)."""
+    """atanh: f' = 1/(1 - x^2) <= 1/(1 - max|x|^2).
+
+    1 - up(m m) needs no rounding: exact from 1/2 on; below, it rounds up by at most 2^-54,
+    of which up(m m) >= m^2 + 2^-55 returns half where the quotient nears 2, and the
+    quotient's up() (2^-52 on [1, 2)) covers the rest."""
     m = magnitude(a)
-    return _over(np.ones(()), down(1.0 - up(m * m)))
+    return _over(np.ones(()), 1.0 - up(m * m))
 
 
 def _slope_erf(a: Pair, out: Pair) -> Array:
@@ -238,8 +261,11 @@ def _holder_sqrt(e: Array) -> Array:
 def _holder_asin(e: Array) -> Array:
     """|asin x - asin y| <= acos(1 - |x - y|) = 2 asin(sqrt(|x - y|/2)) <= pi sqrt(|x - y|/2):
     the integral of 1/sqrt(1 - t^2), even and growing in |t|, over an interval of fixed length
-    is largest at an end of [-1, 1], and asin z <= pi z / 2 on [0, 1] (asin is convex there)."""
-    return up(PI_HI * _sqrt_up(up(0.5 * e)))
+    is largest at an end of [-1, 1], and asin z <= pi z / 2 on [0, 1] (asin is convex there).
+
+    The product needs no up(): up(0.5 e) and _sqrt_up put the root a relative ulp above
+    sqrt(e/2), at least what the product's rounding takes, and PI_HI is above pi."""
+    return PI_HI * _sqrt_up(up(0.5 * e))
 
 
 def _holder_acosh(e: Array) -> Array:
@@ -275,10 +301,15 @@ def atan2(v: Sequence[Pair], e: Sequence[Array], out: Pair) -> Array:
     origin and the cut (y = 0, x <= 0), where the angle is smooth; no bound elsewhere."""
     (ylo, yhi), (xlo, _) = v
     smooth = (xlo > 0) | (ylo > 0) | (yhi < 0)
-    mx, my = least_magnitude(v[1]), least_magnitude(v[0])
-    radius = _sqrt_down(down(down(mx * mx) + down(my * my)))
+    radius = _sqrt_down(_sum_of_squares_down(least_magnitude(v[1]), least_magnitude(v[0])))
     carried = _over(total(e[0], e[1]), radius)
     return np.where(smooth, total(carried, library(out)), INF)
+
+
+def _sum_of_squares_down(x: Array, y: Array) -> Array:
+    """A lower bound of x^2 + y^2 (inf rounds to MAX): for floats a >= 0 and a real p >= 0,
+    down(a + fl(p)) <= a + p (:func:`_slope_tan`'s argument mirrored), so y^2 needs no down."""
+    return down(down(x * x) + y * y)
 
 
 # ------------------------------------------------------------------------------ powers
@@ -312,8 +343,8 @@ def _integer_slope(a: Pair, n: int) -> Array:
     """sup |n x^(n-1)| over the interval a."""
     if n == 0:
         return np.zeros(())
-    if n > 0:
-        return up(n * _power_bound(magnitude(a), n - 1, up))
+    if n > 0:  # n P needs no up(): P's first product is up(b) > b (1 + 2^-53) of a float b
+        return n * _power_bound(magnitude(a), n - 1, up)  # and fl(n P) >= n P / (1 + 2^-53)
     return _over(np.full((), float(-n)), _power_bound(least_magnitude(a), 1 - n, _down_positive))
 
 
@@ -327,11 +358,24 @@ def power(v: Sequence[Pair], e: Sequence[Array], out: Pair) -> Array:
     if n is not None:
         return total(times(_integer_slope(a, n), e[0]), library(out))
     f, lo = magnitude(out), a[0]
-    d_base = up(magnitude(b) * _over(f, lo))
-    log_max = np.maximum(up(a[1] - 1.0), up(_over(np.ones(()), lo) - 1.0))
-    d_exponent = times(f, np.maximum(log_max, 0.0))
+    d_base = _scaled_ratio(magnitude(b), f, lo)
+    d_exponent = times(f, _log_bound(lo, a[1]))
     carried = total(times(d_base, e[0]), times(d_exponent, e[1]))
     return np.where(lo > 0, total(carried, library(out)), INF)
+
+
+def _scaled_ratio(s: Array, f: Array, lo: Array) -> Array:
+    """s f / lo rounded up, for s, f >= 0 (inf where lo is not positive)."""
+    return up(s * _over(f, lo))
+
+
+def _log_bound(lo: Array, hi: Array) -> Array:
+    """max(hi - 1, 1/lo - 1, 0) rounded up, which is >= |log a| on [lo, hi].
+
+    t - 1 needs no rounding for t = _over(1, lo): t lies at least half the spacing below t
+    above 1/lo, and t - 1 < t rounds by at most that much (where t < 1 the term is negative,
+    as 1/lo - 1 is, and the bound takes another)."""
+    return np.maximum(np.maximum(up(hi - 1.0), _over(np.ones(()), lo) - 1.0), 0.0)
 
 
 # ------------------------------------------------------------------ jumps and selections
