@@ -25,6 +25,8 @@ CASES = {
                           ["gym_mountain_car.md", "gym_mountain_car.csv"]),
     "paper_claims.py": (["--no-pytest", "--scales", "5"],
                         ["claims_theorem5.md", "claims_finer_grids.csv"]),
+    "dcdc.py": (["--cells-scale", "0.2", "--runs", "5", "--steps", "50"],
+                ["dcdc.csv", "dcdc.png"]),
     "scots_vehicle.py": (["--cells-scale", "0.3", "--methods", "interval"],
                          ["scots_vehicle.md", "scots_vehicle.csv"]),
     "scots_vehicle_disturbed.py": (["--cells-scale", "0.3", "--disturbances", "0", "0.05",

@@ -9,7 +9,7 @@ import pytest
 import certq
 from certq import native
 from certq.abstraction.grid import Grid
-from certq.abstraction.successors import Ranges, _index_range, write_ids
+from certq.abstraction.successors import Ranges, index_ranges, write_ids
 
 needs_c = pytest.mark.skipif(not native.enabled(), reason="no C compiler for compiled kernels")
 
@@ -31,27 +31,36 @@ def _random_ranges(rng: np.random.Generator, shape: tuple[int, ...], pairs: int)
 def test_compiled_cells_along_an_axis_are_grid_index_range(cells: int, skew: float,
                                                            monkeypatch) -> None:
     """On every edge, one ulp either side of it, the centres, both ends of the box and beyond,
-    infinities, NaN, signed zeros and random keys: the compiled search gives
-    Grid.index_range's first and last cells. Its start is a guess for uniform edges; with
-    skewed edges (cubes or cube roots of uniform ones: guesses too low, then too high) it
-    walks further and is still exact."""
+    infinities, signed zeros and random keys: the compiled search (successors.c's cell_of)
+    gives Grid.index_range's first and last cells of each box clipped to the state box. Its
+    start is a guess for uniform edges; with skewed edges (cubes or cube roots of uniform
+    ones: guesses too low, then too high) it walks further and is still exact."""
     grid = Grid(np.array([-0.3]), np.array([2.9]), (cells,), None)
     if skew != 1.0:
         grid.edges[0] = -0.3 + 3.2 * np.linspace(0.0, 1.0, cells + 1) ** skew
     e = grid.edges[0]
     rng = np.random.default_rng(cells)
-    keys = np.concatenate([e, np.nextafter(e, -np.inf), np.nextafter(e, np.inf), e[:-1] / 2 + e[1:] / 2,
-                           [-np.inf, np.inf, np.nan, 0.0, -0.0, -5.0, 7.0],
+    keys = np.concatenate([e, np.nextafter(e, -np.inf), np.nextafter(e, np.inf),
+                           e[:-1] / 2 + e[1:] / 2, [-np.inf, np.inf, 0.0, -0.0, -5.0, 7.0],
                            rng.uniform(-0.5, 3.1, 2000)])
     rng.shuffle(keys)
-    lo, hi = keys[:keys.size // 2], keys[keys.size // 2:]
-    compiled = _index_range(grid, lo, hi, 0)
+    half = keys.size // 2
+    lo, hi = np.minimum(keys[:half], keys[half:2 * half]), np.maximum(keys[:half],
+                                                                        keys[half:2 * half])
+    state = (np.array([-0.3]), np.array([2.9]))
+    args = (grid, state, None, [lo], [hi], np.zeros(half, bool), np.ones(half, bool))
+    compiled = index_ranges(*args)
     monkeypatch.setenv("CERTQ_NATIVE", "0")
-    by_numpy = _index_range(grid, lo, hi, 0)
-    for got, want, expected in zip(compiled, by_numpy, grid.index_range(lo, hi, 0)):
-        assert got.dtype == np.int64
-        np.testing.assert_array_equal(got, expected)
-        np.testing.assert_array_equal(want, expected)
+    by_numpy = index_ranges(*args)
+    first, last = grid.index_range(np.maximum(lo, -0.3), np.minimum(hi, 2.9), 0)
+    inside = (hi >= -0.3) & (lo <= 2.9)
+    for got in (compiled, by_numpy):
+        assert got.first[0].dtype == np.int64
+        np.testing.assert_array_equal(got.first[0][inside], first[inside])
+        np.testing.assert_array_equal((got.first[0] + got.span[0] - 1)[inside], last[inside])
+        np.testing.assert_array_equal(got.n_in, np.where(inside, got.span[0], 0))
+    np.testing.assert_array_equal(compiled.first[0], by_numpy.first[0])
+    np.testing.assert_array_equal(compiled.span[0], by_numpy.span[0])
 
 
 @needs_c

@@ -322,10 +322,14 @@ def ball_constants(model: Model, inputs: InputSet,
 
 # ------------------------------------------------------------------------ the reward
 def reward_bounds(model: Model, rows: Slab, inputs: InputSet) -> tuple[np.ndarray, np.ndarray]:
-    """g_low, g_high over a slab's pairs, (cells, inputs); infinite where g may be undefined."""
+    """g_low, g_high over a slab's pairs, (cells, inputs); infinite where g may be undefined.
+    A constant reward (a number: its float is the real value) needs no tape."""
+    cells = int(np.prod(rows.shape))
+    if model.reward.is_constant() and np.isfinite(float(model.reward)):
+        lo = np.full((cells, inputs.size), float(model.reward))
+        return lo, lo.copy()
     reward = bounds_of(_tape(model, "reward"), rows.boxes + [input_boxes(model, inputs)])
     full = rows.shape + (inputs.size,)
-    cells = int(np.prod(rows.shape))
     lo, hi = (np.broadcast_to(a, full).reshape(cells, inputs.size).copy()
               for a in reward.entry(0))
     bad = np.broadcast_to(reward.flags(0)[1], full).reshape(cells, inputs.size)

@@ -73,7 +73,11 @@ def overflow(lo: list[np.ndarray], hi: list[np.ndarray], state: tuple, goal: tup
 def index_ranges(grid: Grid, state: tuple, goal: tuple | None, lo: list[np.ndarray],
                  hi: list[np.ndarray], undefined: np.ndarray, live: np.ndarray) -> Ranges:
     """The ranges of the pairs of a slab from their successor boxes (flat arrays); pairs not
-    ``live`` (terminal sources) get no successors."""
+    ``live`` (terminal sources) get no successors. Compiled in one pass by ``ranges`` of
+    ``certq/native/successors.c`` where a C compiler is found (the same ranges)."""
+    lib = _kernel()
+    if lib is not None and grid.dim <= 16:
+        return _compiled_ranges(lib, grid, state, goal, lo, hi, undefined, live)
     s_lo, s_hi = state
     leaves, reaches_goal = overflow(lo, hi, state, goal)
     leaves |= undefined
@@ -83,7 +87,7 @@ def index_ranges(grid: Grid, state: tuple, goal: tuple | None, lo: list[np.ndarr
         c_lo = np.maximum(lo[k], s_lo[k])
         c_hi = np.minimum(hi[k], s_hi[k])
         empty |= c_lo > c_hi
-        f, last = _index_range(grid, c_lo, c_hi, k)
+        f, last = grid.index_range(c_lo, c_hi, k)
         first.append(f)
         span.append(last - f + 1)
     n_in = np.ones(live.shape, np.int64)
@@ -93,21 +97,25 @@ def index_ranges(grid: Grid, state: tuple, goal: tuple | None, lo: list[np.ndarr
     return Ranges(first, span, n_in, leaves & live, reaches_goal & live)
 
 
-def _index_range(grid: Grid, blo: np.ndarray, bhi: np.ndarray,
-                 k: int) -> tuple[np.ndarray, np.ndarray]:
-    """``grid.index_range(blo, bhi, k)``, compiled where a C compiler is found: the same cells,
-    several times faster than numpy's searchsorted on an axis's few edges."""
-    lib = _kernel()
-    if lib is None:
-        return grid.index_range(blo, bhi, k)
-    edges = np.ascontiguousarray(grid.edges[k], float)
-    out = []
-    for keys in (blo, bhi):
-        keys = np.ascontiguousarray(keys, float)
-        cell = np.empty(keys.shape, np.int64)
-        lib.locate(keys.size, edges.ctypes.data, edges.size, keys.ctypes.data, cell.ctypes.data)
-        out.append(cell)
-    return out[0], out[1]
+def _compiled_ranges(lib: ctypes.CDLL, grid: Grid, state: tuple, goal: tuple | None,
+                     lo: list[np.ndarray], hi: list[np.ndarray], undefined: np.ndarray,
+                     live: np.ndarray) -> Ranges:
+    """:func:`index_ranges` by ``successors.c``."""
+    m, dim = live.size, grid.dim
+    first, span = np.empty((dim, m), np.int64), np.empty((dim, m), np.int64)
+    n_in = np.empty(m, np.int64)
+    out, reach = np.empty(m, np.uint8), np.empty(m, np.uint8)
+    g_lo, g_hi = goal if goal is not None else (np.zeros(dim), np.zeros(dim))
+    boxes = [[np.ascontiguousarray(a, float) for a in side] for side in (lo, hi)]
+    arrays = [np.ascontiguousarray(undefined, np.uint8), np.ascontiguousarray(live, np.uint8),
+              *(np.ascontiguousarray(b, float) for b in (*state, g_lo, g_hi)),
+              np.ascontiguousarray(np.concatenate(grid.edges), float),
+              np.array([e.size for e in grid.edges], np.int64)]
+    pointers = [(ctypes.c_void_p * dim)(*(a.ctypes.data for a in side)) for side in boxes]
+    c = [a.ctypes for a in arrays]
+    lib.ranges(m, dim, *pointers, *c[:4], int(goal is not None), *c[4:], first.ctypes,
+               span.ctypes, n_in.ctypes, out.ctypes, reach.ctypes)
+    return Ranges(list(first), list(span), n_in, out.view(bool), reach.view(bool))
 
 
 def write_ids(grid: Grid, ranges: Ranges, starts: np.ndarray, indices: np.ndarray) -> None:
@@ -138,9 +146,9 @@ def _kernel() -> ctypes.CDLL | None:
         lib.expand.argtypes = [ctypes.c_int64, ctypes.c_int64] + [ctypes.c_void_p] * 8 + \
             [ctypes.c_int64]
         lib.expand.restype = None
-        lib.locate.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p,
-                               ctypes.c_void_p]
-        lib.locate.restype = None
+        lib.ranges.argtypes = [ctypes.c_int64] * 2 + [ctypes.c_void_p] * 6 + [ctypes.c_int64] + \
+            [ctypes.c_void_p] * 9
+        lib.ranges.restype = None
     return lib
 
 

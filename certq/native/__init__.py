@@ -2,8 +2,9 @@
 
 This folder holds the kernels' sources: ``rounding.h`` (the outward rounding every kernel
 shares), ``interval.c`` (the interval rules that :mod:`certq.inclusion.codegen` writes tapes
-against), ``successors.c``, ``solve_kernel.c`` and ``learn_kernel.c``. Each has a numpy twin
-in the stage that uses it, and a test that the two agree bit for bit.
+against), ``affine.c`` and ``successors.c`` (the abstraction's build), ``solve_kernel.c``,
+``safety_kernel.c`` and ``learn_kernel.c`` (the solvers). Each has a numpy twin in the stage
+that uses it, and a test that the two agree bit for bit.
 
 certq writes a few hot loops (interval tapes, the learning step) in C when a C compiler is on
 the machine, and keeps their numpy versions as the fallback: :func:`load` returns None when

@@ -12,8 +12,10 @@ without iterating to a tolerance, by eliminating cells backwards as SCOTS does:
   successor cell loses; a cell loses when all its pairs are dead.
 
 Each cell joins the frontier once and each entry of the relation is read once, from the
-relation read backwards (:class:`certq.solvers.games.Reverse`): time linear in the
-transitions, vectorised per round of the elimination in numpy.
+relation read backwards: time linear in the transitions. ``certq/native/safety_kernel.c``
+reads it backwards and runs both games in one call where a C compiler is found; the numpy
+twin (:class:`certq.solvers.games.Reverse`, vectorised per round of the elimination) gives the
+same sets and the same rounds.
 
 The goal plays no role: GOAL (the successor box meets the goal beyond the state box) has left
 the box, a failure. Cells inside the goal are terminal for reaching it, so the abstraction
@@ -29,10 +31,12 @@ points of the safety operators, so both residuals are 0, and they do not depend 
 
 from __future__ import annotations
 
+import ctypes
 import math
 
 import numpy as np
 
+from certq import native
 from certq._checks import Progress
 from certq.abstraction import Abstraction
 from certq.solution import Solution
@@ -54,10 +58,7 @@ def failure_value(abst: Abstraction) -> float:
 def solve_safety(abst: Abstraction, gamma: float, progress: Progress | None) -> Solution:
     """Both tables of the safety objective from the two games (module docstring)."""
     fail = failure_value(abst)
-    rev = Reverse(abst.indptr, abst.indices, abst.n_cells, abst.n_inputs, layout="entries")
-    winning, safe_pairs, rounds_low = safe_set(abst, rev)
-    hopeful, hopeful_pairs, rounds_high = hopeful_set(abst, rev)
-    del rev
+    winning, safe_pairs, rounds_low, hopeful, hopeful_pairs, rounds_high = games(abst)
     shape = (abst.n_cells, abst.n_inputs)
     q_low = np.where(safe_pairs, 0.0, fail).reshape(shape)
     q_high = np.where(hopeful_pairs, 0.0, fail).reshape(shape)
@@ -65,6 +66,39 @@ def solve_safety(abst: Abstraction, gamma: float, progress: Progress | None) -> 
         progress(1, 1)
     return Solution(abst, gamma, q_low, q_high, "safety", max(rounds_low, rounds_high), 0.0, 0.0,
                     0.0, {"winning": winning, "hopeful": hopeful})
+
+
+def games(abst: Abstraction) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray,
+                                       int]:
+    """:func:`safe_set` and :func:`hopeful_set`: compiled in one call where a C compiler is
+    found, else by numpy on the relation read backwards."""
+    lib = native.kernel("safety_kernel.c")
+    if lib is not None and abst.n_pairs <= np.iinfo(np.int32).max:
+        return _compiled_games(lib, abst)
+    rev = Reverse(abst.indptr, abst.indices, abst.n_cells, abst.n_inputs, layout="entries")
+    return (*safe_set(abst, rev), *hopeful_set(abst, rev))
+
+
+def _compiled_games(lib: ctypes.CDLL, abst: Abstraction) -> tuple:
+    """Both games by ``safety_kernel.c``: the same sets and rounds as the numpy twin."""
+    n, n_pairs = abst.n_cells, abst.n_pairs
+    indptr = abst.indptr if abst.indptr.dtype == np.int32 else abst.indptr.astype(np.int64)
+    indptr = np.ascontiguousarray(indptr)
+    indices = np.ascontiguousarray(abst.indices, np.int32)
+    lost_low = (abst.avoid_meets | abst.goal_inside).astype(np.uint8)
+    lost_high = abst.avoid_inside.astype(np.uint8)
+    at_goal = (abst.goal_inside & ~abst.avoid_inside).astype(np.uint8)
+    live_low, live_high = np.empty(n_pairs, np.uint8), np.empty(n_pairs, np.uint8)
+    rounds = np.zeros(2, np.int64)
+    scratch = (np.empty(n + 1, np.int64), np.empty(n, np.int64),
+               np.empty(indices.size, np.int32), np.empty(n_pairs, np.int32),
+               *(np.empty(n, np.int32) for _ in range(3)))
+    lib.safety_games(ctypes.c_int64(n), ctypes.c_int64(abst.n_inputs), indptr.ctypes,
+                     ctypes.c_int64(indptr.dtype == np.int64), indices.ctypes, lost_low.ctypes,
+                     lost_high.ctypes, at_goal.ctypes, live_low.ctypes, live_high.ctypes,
+                     rounds.ctypes, *(a.ctypes for a in scratch))
+    return (lost_low == 0, live_low.view(bool), int(rounds[0]), lost_high == 0,
+            live_high.view(bool), int(rounds[1]))
 
 
 def _leaving(abst: Abstraction, rev: Reverse) -> np.ndarray:

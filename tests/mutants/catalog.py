@@ -109,7 +109,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant("reward-undefined-bounded", "a reward undefined on a pair keeps finite bounds",
            (Patch(ENCLOSURES, "lo[bad], hi[bad] = -np.inf, np.inf", "pass"),), first=(EXACT,)),
     # ------------------------------------------------------------ the successor search
-    Mutant("locate-strict", "successors.c's locate counts the edges < key, not <= key: a box "
+    Mutant("locate-strict", "successors.c's cell_of counts the edges < key, not <= key: a box "
            "whose bound is an interior edge loses the cell above it (issue 20)",
            (Patch(SEARCH_C, "edges[below] <= x) below++;", "edges[below] < x) below++;"),),
            first=(EDGES,)),
@@ -121,25 +121,31 @@ MUTANTS: tuple[Mutant, ...] = (
             Patch(GRID, 'last = np.searchsorted(e, bhi, side="right") - 1',
                   'last = np.searchsorted(e, bhi, side="left") - 1')),
            twins=True, first=(EDGES,)),
-    Mutant("locate-no-walk-down", "locate trusts its uniform guess from above: on skewed edges "
+    Mutant("locate-no-walk-down", "cell_of trusts its uniform guess from above: on skewed edges "
            "(or a guess rounded up) a key gets a cell too high",
            (Patch(SEARCH_C, "while (below > 0 && edges[below - 1] > x) below--;", ""),),
            first=(EDGES,)),
     Mutant("point-box-empty", "a box of one point along an axis counts as empty: it loses its "
-           "cells", (Patch(SEARCH, "empty |= c_lo > c_hi", "empty |= c_lo >= c_hi"),),
+           "cells", (Patch(SEARCH, "empty |= c_lo > c_hi", "empty |= c_lo >= c_hi"),
+                     Patch(SEARCH_C, "empty |= c_lo > c_hi;", "empty |= c_lo >= c_hi;")),
            twins=True, first=(EDGES,)),
     Mutant("goal-face-strict", "a box that touches the goal beyond the state box only at a "
            "face of the goal does not list GOAL",
            (Patch(SEARCH, "meets = (k_lo <= g_hi[k]) & (k_hi >= g_lo[k]) & beyond",
-                  "meets = (k_lo < g_hi[k]) & (k_hi > g_lo[k]) & beyond"),),
+                  "meets = (k_lo < g_hi[k]) & (k_hi > g_lo[k]) & beyond"),
+            Patch(SEARCH_C, "int meets = k_lo <= g_hi[k] && k_hi >= g_lo[k] &&",
+                  "int meets = k_lo < g_hi[k] && k_hi > g_lo[k] &&")),
            twins=True, first=(EDGES,)),
     Mutant("goal-inside-is-meets", "a box beyond the state box counts as inside the goal when "
            "it only meets it: OUTSIDE is lost",
            (Patch(SEARCH, "inside &= (lo[i] >= g_lo[i]) & (hi[i] <= g_hi[i])",
-                  "inside &= (lo[i] <= g_hi[i]) & (hi[i] >= g_lo[i])"),),
+                  "inside &= (lo[i] <= g_hi[i]) & (hi[i] >= g_lo[i])"),
+            Patch(SEARCH_C, "inside = inside && c >= g_lo[i] && d <= g_hi[i];",
+                  "inside = inside && c <= g_hi[i] && d >= g_lo[i];")),
            twins=True, first=(EDGES,)),
     Mutant("undefined-stays", "a pair on which the map may be undefined does not list OUTSIDE",
-           (Patch(SEARCH, "    leaves |= undefined\n", ""),), twins=True),
+           (Patch(SEARCH, "    leaves |= undefined\n", ""),
+            Patch(SEARCH_C, "int leaves = undefined[p] != 0,", "int leaves = 0,")), twins=True),
     # --------------------------------------------------------------- the terminal sets
     Mutant("meets-strict", "a cell that touches the goal or an avoid box only at a face does "
            "not meet it",

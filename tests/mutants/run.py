@@ -46,7 +46,7 @@ DOCS = ROOT / "docs" / "testing.md"
 MARKERS = {False: ("<!-- mutants: begin -->", "<!-- mutants: end -->"),
            True: ("<!-- rounding calls: begin -->", "<!-- rounding calls: end -->")}
 """The section of docs/testing.md of each family (hand-made, or ``--rounding-calls``)."""
-KERNELS = ("successors.c", "solve_kernel.c", "learn_kernel.c")
+KERNELS = ("successors.c", "solve_kernel.c", "learn_kernel.c", "affine.c", "safety_kernel.c")
 
 
 @dataclass
