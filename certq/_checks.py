@@ -7,13 +7,19 @@ a number is expected: ``True`` is an int to Python, never a count or a discount 
 
 from __future__ import annotations
 
+import inspect
 import math
 import numbers
 import warnings
 from typing import Callable, TypeVar
 
-Progress = Callable[[int, int], None]
-"""``progress(done, total)``: what long calls report to (``certq.ui.progress.ProgressBar``)."""
+Progress = Callable[..., None]
+"""``progress(done, total)``: what long calls report to (``certq.ui.progress.ProgressBar``).
+
+Calls that iterate to a tolerance (value and strategy iteration) count sweeps: ``total`` is
+their estimate of the sweeps needed (:class:`ResidualProgress`), not a limit, and a callable
+that accepts the keywords ``residual`` and ``tol`` (or ``**info``) also gets the residual so
+far and the tolerance it must reach. A callable of two arguments is called with two."""
 
 T = TypeVar("T")
 
@@ -103,3 +109,60 @@ def renamed(new_value: object, old_value: object, new: str, old: str, default: o
     warnings.warn(f"{old}= is deprecated, use {new}= (the same values)", DeprecationWarning,
                   stacklevel=3)
     return old_value
+
+
+def _takes_residual(progress: Callable[..., None]) -> bool:
+    """Whether ``progress`` accepts the keywords ``residual`` and ``tol``."""
+    try:
+        params = inspect.signature(progress).parameters.values()
+    except (TypeError, ValueError):  # a builtin without a signature: the two-argument call
+        return False
+    names = {p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+    return any(p.kind is p.VAR_KEYWORD for p in params) or {"residual", "tol"} <= names
+
+
+class ResidualProgress:
+    """What a solver that iterates to ``tol`` reports after each sweep: the sweeps done, an
+    estimate of the sweeps needed, and (to callables that take them) the residual and ``tol``.
+
+    The estimate extrapolates the decrease of log(residual) per sweep seen so far down to
+    log(tol); until the residual has decreased it is one more sweep. A run of a fixed number
+    of ``sweeps`` (``iterations=k``, ``tol`` None) reports that number instead. ``finish``
+    reports (done, done) once at the end."""
+
+    def __init__(self, progress: Progress | None, tol: float | None,
+                 sweeps: int | None = None) -> None:
+        self._call = progress
+        self._keywords = progress is not None and _takes_residual(progress)
+        self.tol = tol
+        self._sweeps = sweeps
+        self._first: float | None = None
+
+    def sweep(self, done: int, residual: float) -> None:
+        """Report sweep ``done`` (1, 2, ...) whose residual is ``residual``."""
+        if self._call is None:
+            return
+        if self._first is None:
+            self._first = residual
+        total = self._sweeps if self._sweeps is not None else done + self._left(done, residual)
+        self._report(done, total, residual)
+
+    def finish(self, done: int, residual: float) -> None:
+        if self._call is not None:
+            self._report(done, done, residual)
+
+    def _left(self, done: int, residual: float) -> int:
+        """Sweeps still needed at the rate log(residual) fell at so far (at least 1)."""
+        first = self._first
+        if not (math.isfinite(residual) and 0 < residual < first and math.isfinite(first)) \
+                or done < 2:
+            return 1
+        rate = (math.log(first) - math.log(residual)) / (done - 1)
+        left = (math.log(residual) - math.log(self.tol)) / rate
+        return max(1, math.ceil(left - 1e-9))  # a whole number of sweeps, up to rounding
+
+    def _report(self, done: int, total: int, residual: float) -> None:
+        if self._keywords:
+            self._call(done, total, residual=residual, tol=self.tol)
+        else:
+            self._call(done, total)

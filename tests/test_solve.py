@@ -76,7 +76,7 @@ def test_iterations_are_manual_sweeps(vdp_abst):
 
 
 def test_vi_converges_and_equals_its_fixed_k_iterate(vdp_abst):
-    sol = solve(vdp_abst, 0.9, tol=1e-10)
+    sol = solve(vdp_abst, 0.9, tol=1e-10, solver="vi")
     assert sol.solver == "vi" and sol.iterations > 10
     assert max(sol.residual_low, sol.residual_high) <= 1e-10
     assert (sol.residual_low, sol.residual_high) == sol.backup.residuals(sol.q_low, sol.q_high)
@@ -365,7 +365,7 @@ def test_steps_value():
 def test_auto_picks_the_game_only_where_it_applies(gym_abst, vdp_abst):
     assert solve(gym_abst, 0.9).solver == "game"
     assert solve(gym_abst, 0.9, iterations=3).solver == "vi"
-    assert solve(vdp_abst, 0.9).solver == "vi"
+    assert solve(vdp_abst, 0.9).solver == "strategy"
     assert game_cost(Backup(gym_abst, 0.9)) == (-1.0, "")
     cost, why = game_cost(Backup(vdp_abst, 0.9))
     assert cost is None and "constant" in why
@@ -394,7 +394,7 @@ def test_game_refused_for_other_terminal_values():
     abst = certq.abstract(model, cells=[20, 20], input_values=THREE)
     with pytest.raises(ValueError, match="outside value -5.0"):
         solve(abst, 0.9, solver="game")
-    assert solve(abst, 0.9).solver == "vi"
+    assert solve(abst, 0.9).solver == "strategy"
     avoid = _avoid_model()
     model = certq.Model(avoid.x, avoid.u, avoid.next_state, avoid.state_bounds,
                         avoid.input_bounds, goal=avoid.goal, avoid=avoid.avoid, avoid_value=-3.0,
@@ -418,8 +418,9 @@ def test_progress(vdp_abst):
     solve(vdp_abst, 0.9, iterations=3, progress=lambda d, t: calls.append((d, t)))
     assert calls == [(1, 3), (2, 3), (3, 3), (3, 3)]
     calls.clear()
-    sol = solve(vdp_abst, 0.5, progress=lambda d, t: calls.append((d, t)))
-    assert calls[0] == (1, 100_000) and calls[-1] == (sol.iterations, sol.iterations)
+    sol = solve(vdp_abst, 0.5, solver="vi", progress=lambda d, t: calls.append((d, t)))
+    assert calls[0][0] == 1 and calls[0][1] < 100_000  # an estimate, not max_iterations
+    assert calls[-1] == (sol.iterations, sol.iterations)
     calls.clear()
     abst = certq.abstract(load_model("mountain_car_gym"), cells=[10, 10], input_values=THREE)
     solve(abst, 0.9, progress=lambda d, t: calls.append((d, t)))
@@ -434,7 +435,7 @@ def test_progress(vdp_abst):
     ({"iterations": -1}, "iterations"), ({"iterations": 2.0}, "iterations"),
     ({"iterations": True}, "iterations"), ({"max_iterations": 0}, "max_iterations"),
     ({"init": float("nan")}, "init"), ({"init": float("-inf")}, "init"), ({"init": "0"}, "init"),
-    ({"solver": "dijkstra"}, "auto, vi, game"),
+    ({"solver": "dijkstra"}, "auto, vi, game, strategy"),
     ({"solver": "game", "iterations": 2}, "iterations= needs"),
 ])
 def test_bad_arguments(gym_abst, kwargs, match):
@@ -447,7 +448,7 @@ def test_bad_arguments(gym_abst, kwargs, match):
 def test_not_an_abstraction():
     with pytest.raises(TypeError, match="Abstraction"):
         solve("mountain_car", 0.9)
-    assert SOLVERS == ("auto", "vi", "game")
+    assert SOLVERS == ("auto", "vi", "game", "strategy")
 
 
 def test_method_is_the_deprecated_name_of_solver(vdp_abst):

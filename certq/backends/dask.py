@@ -42,7 +42,7 @@ except ImportError as err:
     raise ImportError("backend='dask' needs dask and distributed: pip install 'certq[dask]'") \
         from err
 
-from certq._checks import Progress
+from certq._checks import Progress, ResidualProgress
 from certq.abstraction import Abstraction, Builder, Grid, Piece, index_type
 from certq.solution import Backup, Solution, max_change
 
@@ -263,18 +263,19 @@ def solve(abst: Abstraction, gamma: float, *, tol: float, iterations: int | None
     The max_change of a table is the max of its blocks' (rounding up is monotone), so every
     decision and every number is the in-memory value iteration's.
     """
-    if solver == "game":
-        raise ValueError("backend='dask' runs value iteration; solver='game' needs "
-                         "backend='numpy'")
+    if solver in ("game", "strategy"):
+        raise ValueError(f"backend='dask' runs value iteration; solver={solver!r} needs "
+                         f"backend='numpy'")
     stop_tol, limit = (-math.inf, iterations) if iterations is not None else (tol,
                                                                               max_iterations)
     with _session(client) as cl:
         place, backups, blocks = _place_blocks(abst, gamma, cl)
         states = [place.on_home(i, _initial, bk, init) for i, bk in enumerate(backups)]
-        tables, changes = _iterate(place, backups, blocks, states, stop_tol, limit, progress)
+        report = ResidualProgress(progress, tol) if iterations is None else \
+            ResidualProgress(progress, None, iterations)
+        tables, changes = _iterate(place, backups, blocks, states, stop_tol, limit, report)
     k = len(changes) - 1
-    if progress is not None:
-        progress(k, k)
+    report.finish(k, float(changes[k].max()))
     return _solution(abst, gamma, tables, changes, init)
 
 
@@ -299,7 +300,7 @@ def _place_blocks(abst: Abstraction, gamma: float, cl: distributed.Client
 
 def _iterate(place: _Placement, backups: list[distributed.Future], blocks: list[_Block],
              states: list[distributed.Future], stop_tol: float, limit: int,
-             progress: Progress | None) -> tuple[list, list[np.ndarray]]:
+             report: ResidualProgress) -> tuple[list, list[np.ndarray]]:
     """Sweep until a change is within ``stop_tol`` or ``limit`` sweeps are done: the tables
     of the last iterate, per block, and the largest change (low, high) of every sweep."""
     # Sweeps are submitted up to AHEAD before their changes are known: the iterates do not
@@ -320,8 +321,7 @@ def _iterate(place: _Placement, backups: list[distributed.Future], blocks: list[
         k = len(changes) - 1
         if changes[k].max() <= stop_tol or k == limit:
             break
-        if progress is not None:
-            progress(k + 1, limit)
+        report.sweep(k + 1, float(changes[k].max()))
     return place.client.gather(current), changes
 
 

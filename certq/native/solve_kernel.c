@@ -1,8 +1,10 @@
 /* The hot loops of certq.solve in C: the reverse relation, the layers of the time-to-goal
- * games, and the residuals of one outward-rounded Bellman sweep.
+ * games, the outward-rounded Bellman sweep (with the residuals, the values and the greedy
+ * strategies its callers read), the backups of listed pairs, and the evaluation of a strategy.
  *
  * Each function computes exactly what its numpy counterpart computes (Reverse and
- * Reverse.layers in certq/solvers/games.py, Backup.residuals in certq/solution/bellman.py),
+ * Reverse.layers in certq/solvers/games.py; Backup.sweep, residuals, values and targets in
+ * certq/solution/bellman.py; greedy and evaluate in certq/solvers/strategy.py),
  * with the same rounded floating-point operations, so that both paths give identical results;
  * certq.native compiles this without fast-math or fused multiply-adds. Pairs are
  * p = cell * n_in + input; successor ids are the cells, then OUTSIDE (n_cells) and GOAL
@@ -228,36 +230,249 @@ static inline void fold_change(double a, double b, double *m) {
     if (!isnan(*m) && !(d <= *m)) *m = d;
 }
 
-/* Backup.residuals: max |T q - q| of both tables (out[0] low, out[1] high), rounded up.
- * v_low, v_high are Backup.values of q (n_cells + 2); q, g and the tables are (n_cells * n_in);
- * lo_term, hi_term (n_cells), never NaN. The terminal values mix in as np.fmin and np.fmax do:
- * a NaN Bellman part (no successors, or inf - inf) is dropped. A NaN successor value comes from
- * a NaN entry of q, whose own change is NaN: the residual is NaN whatever the extremes do with
- * it, so they need not propagate it as np.minimum and np.maximum would. */
-void residuals(int64_t n_cells, int64_t n_in, const void *indptr, int64_t wide,
-               const int32_t *indices,
-               const double *v_low, const double *v_high, const double *g_low,
-               const double *g_high, const double *lo_term, const double *hi_term,
-               double gamma, const double *q_low, const double *q_high, double *out) {
-    double m_low = 0.0, m_high = 0.0;
-    for (int64_t s = 0; s < n_cells; s++) {
-        for (int64_t p = s * n_in; p < (s + 1) * n_in; p++) {
-            const int64_t lo = row(indptr, wide, p), hi = row(indptr, wide, p + 1);
-            double low = NAN, high = NAN;
-            if (hi > lo) {
-                double worst = v_low[indices[lo]], best = v_high[indices[lo]];
-                for (int64_t e = lo + 1; e < hi; e++) {
-                    const double x = v_low[indices[e]], y = v_high[indices[e]];
-                    worst = x < worst ? x : worst;
-                    best = y > best ? y : best;
-                }
-                low = down(g_low[p] + down(gamma * worst));
-                high = up(g_high[p] + up(gamma * best));
+/* The Bellman sweep of Backup in certq/solution/bellman.py, pair by pair: the successor values
+ * v_low, v_high (n_cells + 2: OUTSIDE and GOAL last), the rewards g and the terminal values of
+ * the pair's cell (lo_term, hi_term: never NaN). */
+typedef struct {
+    const int32_t *indices;
+    const double *v_low, *v_high;  /* the value of node i at stride * i */
+    const double *g_low, *g_high, *lo_term, *hi_term;
+    double gamma;
+} backup_t;
+
+/* v_low and v_high (n values each) into one array, v_low[i] at 2 i and v_high[i] at 2 i + 1;
+ * returns whether one of them is NaN. */
+static int interleave(int64_t n, const double *v_low, const double *v_high, double *v) {
+    int nan = 0;
+    for (int64_t i = 0; i < n; i++) {
+        v[2 * i] = v_low[i];
+        v[2 * i + 1] = v_high[i];
+        nan |= (v_low[i] != v_low[i]) | (v_high[i] != v_high[i]);
+    }
+    return nan;
+}
+
+#define ALWAYS_INLINE static inline __attribute__((always_inline))
+
+/* One outward-rounded backup of pair p of cell s, both tables, from its successor entries
+ * lo .. hi, as Backup.sweep and Backup.targets compute it: the least (greatest) successor
+ * value; g + gamma w rounded down (up); a NaN Bellman part (no successors, a NaN successor
+ * value, or inf - inf) dropped for the terminal value, as np.fmin (np.fmax) do, which return the
+ * Bellman part on ties. np.minimum.reduceat would make the extreme NaN where a successor value
+ * is: with nans (some value is NaN), a flag per table says so instead, and the Bellman part is
+ * then dropped, as numpy's NaN is. With track, *at_low and *at_high get the first successor
+ * entry that attains the extreme, or -1 where the terminal value is the result. */
+ALWAYS_INLINE void backup_pair(const backup_t *b, int64_t p, int64_t s, int64_t lo, int64_t hi,
+                               double *q_low, double *q_high, int64_t *at_low,
+                               int64_t *at_high, const int track, const int nans,
+                               const int stride) {
+    const double gamma = b->gamma, *g_low = b->g_low, *g_high = b->g_high;
+    const double *v_low = b->v_low, *v_high = b->v_high;
+    const int32_t *indices = b->indices;
+    double low = 0.0, high = 0.0;
+    int keep_low = 0, keep_high = 0;
+    int64_t first_low = lo, first_high = lo;
+    if (hi > lo) {
+        double worst = v_low[stride * indices[lo]], best = v_high[stride * indices[lo]];
+        int nan_low = nans && worst != worst, nan_high = nans && best != best;
+        for (int64_t e = lo + 1; e < hi; e++) {
+            const double x = v_low[stride * indices[e]], y = v_high[stride * indices[e]];
+            if (track) {
+                first_low = x < worst ? e : first_low;
+                first_high = y > best ? e : first_high;
             }
-            fold_change(low < lo_term[s] ? low : lo_term[s], q_low[p], &m_low);
-            fold_change(high > hi_term[s] ? high : hi_term[s], q_high[p], &m_high);
+            worst = x < worst ? x : worst;
+            best = y > best ? y : best;
+            if (nans) {
+                nan_low |= x != x;
+                nan_high |= y != y;
+            }
+        }
+        low = down(g_low[p] + down(gamma * worst));
+        high = up(g_high[p] + up(gamma * best));
+        keep_low = !nan_low && low == low;
+        keep_high = !nan_high && high == high;
+    }
+    const double lt = b->lo_term[s], ht = b->hi_term[s];
+    keep_low = keep_low && !(lt < low);
+    keep_high = keep_high && !(ht > high);
+    *q_low = keep_low ? low : lt;
+    *q_high = keep_high ? high : ht;
+    if (track) {
+        *at_low = keep_low ? first_low : -1;
+        *at_high = keep_high ? first_high : -1;
+    }
+}
+
+/* The cells' loop of sweep(), its outputs chosen by constant flags (each call below is
+ * compiled for its own combination); with lows (highs) 0 the low (high) table is neither
+ * computed nor written. */
+ALWAYS_INLINE void sweep_cells(
+        int64_t n_cells, int64_t n_in, const void *indptr, int64_t wide, const backup_t *b,
+        const double *q_low, const double *q_high, double *out, double *out_low,
+        double *out_high, double *best_low, double *best_high, double *value_low,
+        int32_t *next_low, double *value_high, int32_t *next_high, const int tables,
+        const int change, const int values, const int greedy, const int nans, const int lows,
+        const int highs) {
+    double m_low = 0.0, m_high = 0.0, moved_low = 0.0, moved_high = 0.0;
+    int64_t lo = row(indptr, wide, 0);
+    for (int64_t s = 0; s < n_cells; s++) {
+        double top_low = 0.0, top_high = 0.0;
+        int64_t arg_low = 0, arg_high = 0, at_low = -1, at_high = -1;
+        for (int64_t p = s * n_in, a = 0; a < n_in; p++, a++) {
+            const int64_t hi = row(indptr, wide, p + 1);
+            double low, high;
+            int64_t e_low = -1, e_high = -1;
+            backup_pair(b, p, s, lo, hi, &low, &high, &e_low, &e_high, greedy, nans, 2);
+            lo = hi;
+            if (tables && lows) out_low[p] = low;
+            if (tables && highs) out_high[p] = high;
+            if (change && lows) fold_change(low, q_low[p], &m_low);
+            if (change && highs) fold_change(high, q_high[p], &m_high);
+            /* the first input of greatest value, without a branch to mispredict */
+            const int new_low = (a == 0) | (low > top_low);
+            const int new_high = (a == 0) | (high > top_high);
+            top_low = new_low ? low : top_low;
+            top_high = new_high ? high : top_high;
+            if (greedy) {
+                arg_low = new_low ? p : arg_low;
+                at_low = new_low ? e_low : at_low;
+                arg_high = new_high ? p : arg_high;
+                at_high = new_high ? e_high : at_high;
+            }
+        }
+        if (values && lows) {
+            best_low[s] = top_low;
+            fold_change(top_low, b->v_low[2 * s], &moved_low);
+        }
+        if (values && highs) {
+            best_high[s] = top_high;
+            fold_change(top_high, b->v_high[2 * s], &moved_high);
+        }
+        if (greedy && lows) {
+            value_low[s] = at_low < 0 ? top_low : b->g_low[arg_low];
+            next_low[s] = at_low < 0 ? -1 : b->indices[at_low];
+        }
+        if (greedy && highs) {
+            value_high[s] = at_high < 0 ? top_high : b->g_high[arg_high];
+            next_high[s] = at_high < 0 ? -1 : b->indices[at_high];
         }
     }
-    out[0] = up(m_low);
-    out[1] = up(m_high);
+    if (change) {
+        out[0] = up(m_low);
+        out[1] = up(m_high);
+    }
+    if (values) {
+        out[2] = up(moved_low);
+        out[3] = up(moved_high);
+    }
+}
+
+/* One Bellman sweep of every pair, both tables (Backup.step), and what its callers read of it,
+ * each output skipped where its pointer is NULL:
+ *   out_low, out_high (n_cells * n_in): the backed-up tables (Backup.sweep);
+ *   q_low, q_high given: out[0], out[1] = max |T q - q| of each table rounded up
+ *     (Backup.residuals, bellman.max_change);
+ *   best_low, best_high (n_cells): max over inputs of the backed-up tables (Backup.values),
+ *     and out[2], out[3] = max |best - v| over the cells of each table rounded up;
+ *   the greedy strategies (all four or none; bellman._greedy): per cell, the first input of
+ *     greatest backed-up value and, for that pair, value_* = its g and next_* = the first
+ *     successor that attains the extreme, or value_* = the table's entry and next_* = -1 where
+ *     the terminal value is the entry.
+ * sides 1 computes the low table only, 2 the high table only (the other's outputs are left as
+ * they are, its changes 0), 3 both.
+ * v_low and v_high have n_values entries (n_cells + 2, or more where the successor ids reach
+ * beyond the rows: a Dask block's halo); scratch holds 2 n_values doubles, the values
+ * interleaved. */
+void sweep(int64_t n_cells, int64_t n_in, const void *indptr, int64_t wide,
+           const int32_t *indices, const double *v_low, const double *v_high,
+           const double *g_low, const double *g_high, const double *lo_term,
+           const double *hi_term, double gamma, const double *q_low, const double *q_high,
+           double *out, double *out_low, double *out_high, double *best_low,
+           double *best_high, double *value_low, int32_t *next_low, double *value_high,
+           int32_t *next_high, int64_t sides, int64_t n_values, double *scratch) {
+    /* the two tables' values side by side: one cache line per successor */
+    const int nans = interleave(n_values, v_low, v_high, scratch);
+    const backup_t b = {indices, scratch, scratch + 1, g_low, g_high, lo_term, hi_term, gamma};
+    const int t = out_low != 0, c = q_low != 0, v = best_low != 0, g = next_low != 0;
+    const int l = (sides & 1) != 0, h = (sides & 2) != 0;
+#define SWEEP(T, C, V, G, N, L, H) \
+    sweep_cells(n_cells, n_in, indptr, wide, &b, q_low, q_high, out, out_low, out_high, \
+                best_low, best_high, value_low, next_low, value_high, next_high, T, C, V, G, N, \
+                L, H)
+    switch (nans ? -1 : (t | c << 1 | v << 2 | g << 3) + 16 * (int)sides) {
+        case 1 + 48: SWEEP(1, 0, 0, 0, 0, 1, 1); break;   /* Backup.sweep */
+        case 2 + 48: SWEEP(0, 1, 0, 0, 0, 1, 1); break;   /* Backup.residuals */
+        case 7 + 48: SWEEP(1, 1, 1, 0, 0, 1, 1); break;   /* a sweep of value iteration */
+        /* sweeps of strategy iteration, of both tables or of the one still moving */
+        case 4 + 48: SWEEP(0, 0, 1, 0, 0, 1, 1); break;
+        case 4 + 16: SWEEP(0, 0, 1, 0, 0, 1, 0); break;
+        case 4 + 32: SWEEP(0, 0, 1, 0, 0, 0, 1); break;
+        case 12 + 48: SWEEP(0, 0, 1, 1, 0, 1, 1); break;  /* the same, with the strategies */
+        case 12 + 16: SWEEP(0, 0, 1, 1, 0, 1, 0); break;
+        case 12 + 32: SWEEP(0, 0, 1, 1, 0, 0, 1); break;
+        default: SWEEP(t, c, v, g, nans, l, h);          /* NaN values (a NaN entry of q), ... */
+    }
+#undef SWEEP
+}
+
+/* Backup.targets: the backups of n listed pairs (flat ids), both tables. */
+void targets(int64_t n, const int64_t *pairs, int64_t n_in, const void *indptr, int64_t wide,
+             const int32_t *indices, const double *v_low, const double *v_high,
+             const double *g_low, const double *g_high, const double *lo_term,
+             const double *hi_term, double gamma, double *out_low, double *out_high) {
+    const backup_t b = {indices, v_low, v_high, g_low, g_high, lo_term, hi_term, gamma};
+    for (int64_t i = 0; i < n; i++) {
+        const int64_t p = pairs[i];
+        backup_pair(&b, p, p / n_in, row(indptr, wide, p), row(indptr, wide, p + 1),
+                    out_low + i, out_high + i, 0, 0, 0, 1, 1);
+    }
+}
+
+/* A node of a strategy: its value so far and the node whose worth it still adds (or -1). */
+typedef struct {
+    double value;
+    int64_t next;
+} node_t;
+
+/* The value of a fixed strategy by pointer doubling (certq/solvers/strategy.py, evaluate):
+ * node i is worth value[i] + gamma * (the worth of next[i]), or value[i] where next[i] < 0.
+ * Round r adds mu = gamma^(2^r) times the value of the node 2^r steps ahead and jumps there, for
+ * every node at once (from the previous round's nodes, as the numpy twin does), until mu
+ * < 2^-64 or no node has a node ahead; a node still on a cycle then holds its worth but for mu
+ * times a worth, less than 2^-64 of the largest. value and next (n) are updated in place; the
+ * rounds read and write two copies of the nodes (a and b, n each: value and next side by side,
+ * one cache line per node read), and live (n) lists the nodes with a node ahead. Returns the
+ * number of rounds. */
+int64_t evaluate(int64_t n, double gamma, double *value, int32_t *next, node_t *a, node_t *b,
+                 int64_t *live) {
+    int64_t n_live = 0, rounds = 0;
+    for (int64_t i = 0; i < n; i++) {
+        a[i].value = b[i].value = value[i];
+        a[i].next = b[i].next = next[i];
+        if (next[i] >= 0) live[n_live++] = i;
+    }
+    node_t *now = a, *then = b;
+    for (double mu = gamma; mu >= 0x1p-64 && n_live > 0; mu *= mu, rounds++) {
+        for (int64_t k = 0; k < n_live; k++) {
+            const int64_t i = live[k], j = now[i].next;
+            then[i].value = now[i].value + mu * now[j].value;
+            then[i].next = now[j].next;
+        }
+        int64_t kept = 0;
+        for (int64_t k = 0; k < n_live; k++) {
+            const int64_t i = live[k];
+            if (then[i].next >= 0) live[kept++] = i;
+            else now[i] = then[i];  /* done: final in both copies */
+        }
+        n_live = kept;
+        node_t *swap = now;
+        now = then;
+        then = swap;
+    }
+    for (int64_t i = 0; i < n; i++) {
+        value[i] = now[i].value;
+        next[i] = (int32_t)now[i].next;
+    }
+    return rounds;
 }

@@ -7,12 +7,12 @@ are defined once here, and the solvers only fill it.
 Uses: certq.abstraction, certq.model.
 """
 
-from certq.solution.bellman import Backup, max_change
+from certq.solution.bellman import Backup, Strategy, Sweep, c_relation, max_change, solve_kernel
 from certq.solution.controllers import CERTIFIED_TOLERANCE, KINDS, Controller, policy
 from certq.solution.export import compile_check, controller_c_code, controller_function
 from certq.solution.simulation import BatchTrajectory, Trajectory, simulate
 from certq.solution.tables import Solution
 
 __all__ = ["CERTIFIED_TOLERANCE", "KINDS", "Backup", "BatchTrajectory", "Controller", "Solution",
-           "Trajectory", "compile_check", "controller_c_code", "controller_function",
-           "max_change", "policy", "simulate"]
+           "Strategy", "Sweep", "Trajectory", "c_relation", "compile_check", "controller_c_code",
+           "controller_function", "max_change", "policy", "simulate", "solve_kernel"]

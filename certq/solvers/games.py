@@ -12,8 +12,8 @@ games (``solve(..., solver="game")``), solved as SCOTS does, without iterating t
 OUTSIDE never resolves, GOAL is resolved at step 0. Both run backwards over the relation read
 backwards (the predecessor pairs of each successor), layer by layer: in C by
 ``solve_kernel.c`` where a compiler is found (:mod:`certq.native`), else vectorised per layer
-in numpy. Both paths give identical tables; so do the residuals' sweep, by the same kernel or
-by :meth:`certq.solution.bellman.Backup.residuals`.
+in numpy. Both paths give identical tables; the residuals are one sweep of
+:meth:`certq.solution.bellman.Backup.residuals` (compiled in the same kernel, or numpy).
 """
 
 from __future__ import annotations
@@ -24,10 +24,9 @@ from functools import cached_property
 
 import numpy as np
 
-from certq import native
 from certq._checks import Progress
 from certq.abstraction import Abstraction, concat_ranges
-from certq.solution import Backup, Solution
+from certq.solution import Backup, Solution, c_relation, solve_kernel
 
 
 def game_cost(backup: Backup) -> tuple[float | None, str]:
@@ -119,7 +118,7 @@ class Reverse:
             self.ptr[:] = np.searchsorted(keys, np.arange(n_nodes + 1, dtype=np.int64) << bits)
             self.pairs = (keys & ((1 << bits) - 1)).astype(np.int32)
             return
-        relation, lib = _c_relation(indptr, indices), self._kernel
+        relation, lib = c_relation(indptr, indices), self._kernel
         n_blocks = -(-n_pairs // 64)
         if layout is None:
             counts = np.zeros(2, np.int64)
@@ -241,34 +240,12 @@ def _best_case(abst: Abstraction, rev: Reverse) -> tuple[np.ndarray, np.ndarray]
 
 
 def _residuals(backup: Backup, q_low: np.ndarray, q_high: np.ndarray) -> tuple[float, float]:
-    """``backup.residuals(q_low, q_high)``, by ``solve_kernel.c`` where it is compiled."""
-    lib = kernel()
-    if lib is None:
-        return backup.residuals(q_low, q_high)
-    abst, term = backup.abstraction, backup.terminal
-    tables = (*backup.values(q_low, q_high), abst.g_low, abst.g_high, term.lo_term,
-              term.hi_term)
-    out = np.empty(2)
-    lib.residuals(_i64(abst.n_cells), _i64(abst.n_inputs),
-                  *_c_relation(abst.indptr, abst.indices),
-                  *(_data(np.ascontiguousarray(a, float)) for a in tables),
-                  ctypes.c_double(backup.gamma), _data(np.ascontiguousarray(q_low, float)),
-                  _data(np.ascontiguousarray(q_high, float)), _data(out))
-    return float(out[0]), float(out[1])
+    """The games' residuals: ``backup.residuals``, one sweep (compiled where the kernel is)."""
+    return backup.residuals(q_low, q_high)
 
 
-def kernel() -> ctypes.CDLL | None:
-    """The compiled ``solve_kernel.c``, or None (no C compiler, or ``CERTQ_NATIVE=0``)."""
-    return native.kernel("solve_kernel.c")
-
-
-def _c_relation(indptr: np.ndarray, indices: np.ndarray) -> tuple[object, object, object]:
-    """The kernels' three arguments for a CSR relation: its row pointers as stored if int32
-    or int64 (no copy of a large array), whether they are int64, and int32 successors."""
-    if indptr.dtype != np.int32:
-        indptr = indptr.astype(np.int64, copy=False)
-    return (_data(np.ascontiguousarray(indptr)), _i64(indptr.dtype == np.int64),
-            _data(np.ascontiguousarray(indices, np.int32)))
+kernel = solve_kernel
+"""The compiled ``solve_kernel.c``, or None (no C compiler, or ``CERTQ_NATIVE=0``)."""
 
 
 def _data(a: np.ndarray) -> object:

@@ -2,12 +2,15 @@
 tables record as ``Solution.solver``, and the choice a caller offers between the two sound ways
 to the tables (``certq.certify``, the CLI)."""
 
-SOLVERS = ("auto", "vi", "game")
+SOLVERS = ("auto", "vi", "game", "strategy")
 """``solve(solver=...)``: ``"vi"`` value iteration; ``"game"`` the two time-to-goal games (one
-negative cost on every live pair, default terminal values); ``"auto"`` the games where they
-apply and ``iterations`` is not given, else value iteration. ``Solution.solver`` is then
-``"vi"`` or ``"game"``, what actually ran, or ``"safety"`` for the safety games of
-``objective="safety"``."""
+negative cost on every live pair, default terminal values); ``"strategy"`` value iteration
+that jumps to the values of evaluated greedy strategies (:mod:`certq.solvers.strategy`: the
+same stopping rule and soundness, far fewer sweeps where gamma is near 1); ``"auto"`` exactly
+``iterations`` sweeps of value iteration if given, else the games where they apply, else
+strategy iteration (value iteration on the Dask backend). ``Solution.solver`` is then
+``"vi"``, ``"game"`` or ``"strategy"``, what actually ran, or ``"safety"`` for the safety games
+of ``objective="safety"``."""
 
 OBJECTIVES = ("reach", "safety")
 """``solve(objective=...)`` and ``certify(objective=...)``: ``"reach"`` the tables of the
@@ -24,4 +27,4 @@ two tables, bounds through the residual shift), ``"uniform"`` by :func:`certq.le
 SOUND_SOLVERS = ("vi", "q-learning")
 """The two ways to sound tables of a sound abstraction, for a caller that offers the choice:
 ``"vi"`` is :func:`certq.solve` with ``solver="auto"`` (the exact games where they apply, else
-value iteration), ``"q-learning"`` is :func:`certq.learn`."""
+strategy iteration), ``"q-learning"`` is :func:`certq.learn`."""

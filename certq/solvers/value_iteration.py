@@ -1,9 +1,11 @@
 """Exact solution of the two tables: the entry point, and value iteration.
 
 ``solve(abst, gamma)`` iterates the outward-rounded operators of :mod:`certq.solution.bellman`
-until the tables stop moving (``"vi"``), or runs ``iterations=k`` sweeps exactly: Theorem 3
-holds for every iterate. Where every live pair costs the same ``c < 0`` and the terminal values
-are the defaults, the fixed points are time-to-goal games instead (``"game"``,
+until the tables stop moving: by value iteration (``"vi"``), or by value iteration that jumps
+to the values of evaluated greedy strategies (``"strategy"``, :mod:`certq.solvers.strategy`,
+the same stopping rule in far fewer sweeps); or it runs ``iterations=k`` sweeps exactly:
+Theorem 3 holds for every iterate. Where every live pair costs the same ``c < 0`` and the
+terminal values are the defaults, the fixed points are time-to-goal games instead (``"game"``,
 :mod:`certq.solvers.games`), solved in one pass each. ``objective="safety"`` solves the safety
 game instead of the reward's tables (:mod:`certq.solvers.safety`).
 """
@@ -15,14 +17,15 @@ import warnings
 
 import numpy as np
 
-from certq._checks import (Progress, check_choice, check_count, check_gamma, check_instance,
-                           check_real, renamed)
+from certq._checks import (Progress, ResidualProgress, check_choice, check_count, check_gamma,
+                           check_instance, check_real, renamed)
 from certq._executors import executor
 from certq.abstraction import Abstraction
-from certq.solution import Backup, Solution, max_change, policy
+from certq.solution import Backup, Solution, policy
 from certq.solvers.games import game_cost, policy_steps, solve_game
 from certq.solvers.names import OBJECTIVES, SOLVERS
 from certq.solvers.safety import solve_safety
+from certq.solvers.strategy import solve_strategy
 
 
 def solve(abst: Abstraction, gamma: float, *, tol: float = 1e-9, iterations: int | None = None,
@@ -38,29 +41,32 @@ def solve(abst: Abstraction, gamma: float, *, tol: float = 1e-9, iterations: int
             ``"safety"`` the safety games of :mod:`certq.solvers.safety`, in this process,
             with ``solver`` "auto" or "game" and no ``iterations``. None (default): "reach" if
             the model has a goal, else the tables of its reward.
-        tol: stop value iteration when neither table moves by more than this in a sweep.
+        tol: the residual at which value or strategy iteration stops.
         iterations: run exactly this many sweeps from ``Backup.initial(init)`` instead: the
-            k-th iterates of Theorem 3 (the residuals cost one more sweep).
-        init: the Bellman part of the 0-th iterates.
+            k-th iterates of Theorem 3. init: the Bellman part of the 0-th iterates.
         max_iterations: sweeps at most; reaching it warns (the tables are still sound through
             ``Solution.sound_low`` / ``sound_high``).
         solver: one of ``SOLVERS`` (default ``"auto"``): ``"game"`` (constant negative cost,
-            default terminal values; refused otherwise), ``"vi"``, or ``"auto"``: the game
-            where it applies and ``iterations`` is not given.
-        progress: called as ``progress(sweeps_done, total)`` after each sweep, ``total`` being
-            ``iterations`` or ``max_iterations``, and once at the end as ``(done, done)``.
+            default terminal values), ``"strategy"`` (:mod:`certq.solvers.strategy`), ``"vi"``,
+            or ``"auto"``: ``iterations`` sweeps of value iteration if given, else the games
+            where they apply, else strategy iteration (``backend="dask"``: value iteration).
+        progress: ``progress(sweeps_done, total, residual=..., tol=...)`` after each sweep,
+            ``total`` the sweeps estimated to reach ``tol`` (:class:`ResidualProgress`).
         backend / client: ``"dask"`` runs the value iteration (``"auto"`` or ``"vi"``) over
             blocks of rows on the workers of ``client`` (:mod:`certq.backends.dask`).
         method: the deprecated name of ``solver``.
 
     Value iteration returns the last iterate ``q^(k)`` whose change ``|T q^(k) - q^(k)|`` was
     within ``tol``: that change is its residual, and ``iterations = k``, so the result equals
-    ``solve(..., iterations=k)``. The game returns its fixed point, its residuals from one
-    outward-rounded sweep (a few ulps) and, as ``iterations``, the longest finite time to the
-    goal in either game. Its history holds ``steps_low`` and ``steps_high``, (n_cells,): the
-    steps to the goal that ``v_low`` guarantees from every point of a cell and that ``v_high``
-    allows at best (-1: never). Value iteration records each sweep's ``change_low`` and
-    ``change_high``, and for ``"reach"`` ``winning`` (``Solution.winning``).
+    ``solve(..., iterations=k)``. Strategy iteration returns tables whose residual, from one
+    outward-rounded sweep, is within ``tol``: as sound, and within ``2 tol / (1 - gamma)`` of
+    value iteration's; ``iterations`` counts its sweeps. The game returns its fixed point, its
+    residuals from one outward-rounded sweep (a few ulps) and, as ``iterations``, the longest
+    finite time to the goal in either game. Its history holds ``steps_low`` and
+    ``steps_high``, (n_cells,): the steps to the goal that ``v_low`` guarantees from every
+    point of a cell and that ``v_high`` allows at best (-1: never). Value and strategy
+    iteration record each sweep's ``change_low`` and ``change_high`` (strategy iteration: of
+    the values, and its ``jumps``), and for ``"reach"`` ``winning``.
     """
     solver = renamed(solver, method, "solver", "method", "auto")
     check_instance(abst, Abstraction, "abst")
@@ -89,9 +95,9 @@ def _finish(sol: Solution, objective: str | None, tol: float, iterations: int | 
     """Warn (for :func:`solve`'s caller) when ``max_iterations`` stopped value iteration short
     of ``tol``; for ``"reach"``, record the cells the ``"low"`` controller wins where the game's
     steps do not already say (``Solution.winning``)."""
-    if iterations is None and sol.solver == "vi" and \
+    if iterations is None and sol.solver in ("vi", "strategy") and \
             max(sol.residual_low, sol.residual_high) > tol:
-        warnings.warn(f"value iteration stopped at max_iterations={max_iterations} with "
+        warnings.warn(f"{sol.solver} iteration stopped at max_iterations={max_iterations} with "
                       f"residuals {sol.residual_low:.3g} (low) and {sol.residual_high:.3g} "
                       f"(high), above tol={tol:g}; use sound_low / sound_high, or raise "
                       f"max_iterations", RuntimeWarning, stacklevel=3)
@@ -118,41 +124,48 @@ def _objective(abst: Abstraction, objective: str | None, solver: str,
 
 def _solve_here(backup: Backup, solver: str, tol: float, iterations: int | None, init: float,
                 max_iterations: int, progress: Progress | None) -> Solution:
-    """:func:`solve` in this process, its arguments checked: the games where they apply and
-    are asked for, else value iteration to ``tol`` or for exactly ``iterations`` sweeps
-    (:func:`solve` warns, for every backend, when ``max_iterations`` stopped it short)."""
-    if solver == "game" and iterations is not None:
-        raise ValueError("solver='game' computes the fixed point; iterations= needs solver='vi' "
-                         "or 'auto'")
-    if solver != "vi" and iterations is None:
+    """:func:`solve` in this process, its arguments checked: exactly ``iterations`` sweeps of
+    value iteration if given; else the games where they apply and are asked for, else value
+    iteration (``"vi"``) or strategy iteration to ``tol`` (:func:`solve` warns, for every
+    backend, when ``max_iterations`` stopped it short)."""
+    if solver in ("game", "strategy") and iterations is not None:
+        raise ValueError(f"solver={solver!r} computes the fixed point; iterations= needs "
+                         f"solver='vi' or 'auto'")
+    if iterations is not None:
+        return _value_iteration(backup, init, -math.inf, iterations, progress)
+    if solver in ("auto", "game"):
         cost, reason = game_cost(backup)
         if cost is not None:
             return solve_game(backup, cost, init, progress)
         if solver == "game":
             raise ValueError(f"solver='game' does not apply: {reason}")
-    if iterations is not None:
-        return _value_iteration(backup, init, -math.inf, iterations, progress)
-    return _value_iteration(backup, init, tol, max_iterations, progress)
+    if solver == "vi":
+        return _value_iteration(backup, init, tol, max_iterations, progress)
+    return solve_strategy(backup, init, tol, max_iterations, progress)
 
 
 def _value_iteration(backup: Backup, init: float, tol: float, limit: int,
                      progress: Progress | None) -> Solution:
     """Sweeps from the initial tables until one changes neither table by more than tol, or
-    ``limit`` sweeps; the last iterate is returned with that change, its residual."""
+    ``limit`` sweeps; the last iterate is returned with that change, its residual. Each sweep
+    writes into the tables the sweep before last wrote (fresh pages cost more than a sweep)."""
+    report = ResidualProgress(progress, tol, None) if tol > -math.inf else \
+        ResidualProgress(progress, None, limit)
     q_low, q_high = backup.initial(init)
+    v = backup.values(q_low, q_high)
+    spare = (np.empty_like(q_low), np.empty_like(q_high))
     changes = np.empty((2, limit + 1))
     k = 0
     while True:
-        n_low, n_high = backup.sweep(q_low, q_high)
-        changes[:, k] = max_change(n_low, q_low), max_change(n_high, q_high)
+        done = backup.step(*v, q_low, q_high, values=True, out=spare)
+        changes[:, k] = done.change
         if changes[:, k].max() <= tol or k == limit:
             break
-        q_low, q_high = n_low, n_high
+        spare, q_low, q_high = (q_low, q_high), done.q_low, done.q_high
+        v = done.v_low, done.v_high
         k += 1
-        if progress is not None:
-            progress(k, limit)
-    if progress is not None:
-        progress(k, k)
+        report.sweep(k, float(changes[:, k - 1].max()))
+    report.finish(k, float(changes[:, k].max()))
     return Solution(backup.abstraction, backup.gamma, q_low, q_high, "vi", k,
                     float(changes[0, k]), float(changes[1, k]), init,
                     {"change_low": changes[0, :k].copy(), "change_high": changes[1, :k].copy()})
