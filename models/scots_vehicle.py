@@ -86,14 +86,18 @@ def build(dt: float = 0.3, substeps: int = 10, disturbance: float = 0.0) -> Mode
 
 
 def kept_transitions(abst: Abstraction) -> int:
-    """The transitions SCOTS would store of an abstraction of this model: those of pairs from
-    a cell off the obstacles whose successors are all cells of the box that meet no obstacle
-    (SCOTS removes the other inputs; certq keeps them, with leaving as a terminal event)."""
+    """The transitions SCOTS v0.2 would store of an abstraction of this model.
+
+    SCOTS's ``compute_gb`` skips a pair when its source cell is an avoid cell or its successor
+    box leaves the grid, and otherwise stores every cell the box meets, obstacle cells
+    included: it asks ``avoid`` of the source only. So this counts the successors of the pairs
+    from a cell off the obstacles and outside the goal (certq stores no transitions from goal
+    cells; SCOTS does) none of whose successors is OUTSIDE or GOAL. certq keeps the other
+    pairs, with leaving as a terminal event."""
     n = abst.n_cells
-    idx = abst.indices
-    bad = (idx >= n) | abst.avoid_meets[np.minimum(idx, n - 1)]
-    cum = np.concatenate([[0], np.cumsum(bad, dtype=np.int64)])
-    bad_per_pair = cum[abst.indptr[1:]] - cum[abst.indptr[:-1]]
+    leaves = abst.indices >= n
+    cum = np.concatenate([[0], np.cumsum(leaves, dtype=np.int64)])
+    leaving_per_pair = cum[abst.indptr[1:]] - cum[abst.indptr[:-1]]
     count = np.diff(abst.indptr)
     source_ok = np.repeat(~abst.terminal & ~abst.avoid_meets, abst.n_inputs)
-    return int(count[(bad_per_pair == 0) & source_ok].sum())
+    return int(count[(leaving_per_pair == 0) & source_ok].sum())

@@ -72,7 +72,7 @@ def test_to_dict_is_json_and_round_trips(gym) -> None:
     assert json.loads(text) == d
     assert d["epsilon"] == cert.epsilon
     assert d["reach"]["max_steps"] == np.max(cert.reach_steps[np.isfinite(cert.reach_steps)])
-    assert d["lipschitz"]["L_fx"] == math.inf and "jump" in d["lipschitz"]["reasons"]["L_fx"]
+    assert d["lipschitz"]["L_fx"] == "inf" and "jump" in d["lipschitz"]["reasons"]["L_fx"]
     assert d["abstraction"]["cells"] == [400, 400]
 
 

@@ -329,9 +329,9 @@ def random_models(draw: st.DrawFn) -> tuple[Model, dict, str]:
     u_lo = rng.uniform(-2, 0, m)
     u_hi = u_lo + rng.uniform(0.1, 2, m)
     goal = None
-    if draw(st.booleans()):  # a random goal, possibly reaching beyond the state box
+    if draw(st.booleans()):  # a random goal meeting the state box, possibly reaching beyond
         g_lo = rng.uniform(s_lo - 1, s_hi)
-        goal = (g_lo, g_lo + rng.uniform(0.1, 3, n))
+        goal = (g_lo, np.maximum(g_lo + rng.uniform(0.1, 3, n), s_lo))
     rewards = [-1.0, -ca.sumsqr(x) + ca.sin(u[0]),
                ca.sqrt(x[0] - s_lo[0] - 0.3 * (s_hi[0] - s_lo[0])) * u[0]]  # NaN on a third
     reward = rewards[draw(st.integers(0, len(rewards) - 1))]

@@ -22,6 +22,7 @@ import pytest
 import certq
 from certq import native
 from certq.abstraction import GOAL, OUTSIDE, Grid
+from certq.abstraction.build import exact_axis_boxes
 from certq.abstraction.successors import index_ranges, write_ids
 from certq.solution.bellman import terminal_values
 
@@ -212,8 +213,15 @@ def test_terminal_cells_and_values_at_the_faces(shift: int) -> None:
     goal_meets, goal_inside = _exact_terminal(grid, goal)
     avoid_meets, avoid_inside = _exact_terminal(grid, avoid)
     for got, want in ((abst.goal_meets, goal_meets), (abst.goal_inside, goal_inside),
-                      (abst.avoid_meets, avoid_meets), (abst.avoid_inside, avoid_inside)):
+                      (abst.avoid_inside, avoid_inside)):
         np.testing.assert_array_equal(got, want)
+    # "meets an avoid box" is decided on each cell widened to hold its exact cell too
+    (xl, xh), (yl, yh) = (exact_axis_boxes(grid, k) for k in range(2))
+    along_x = ((xl <= avoid[1][0]) & (xh >= avoid[0][0]))[:, 0]
+    along_y = ((yl <= avoid[1][1]) & (yh >= avoid[0][1]))[:, 0]
+    widened = along_x[:, None] & along_y[None, :]
+    assert np.all(abst.avoid_meets >= avoid_meets)
+    np.testing.assert_array_equal(abst.avoid_meets, widened.reshape(-1))
     term = terminal_values(abst, 0.9)
     reaches_goal = goal_meets & ~avoid_inside
     assert np.all(term.lo_term[reaches_goal] <= 0) and np.all(term.hi_term[reaches_goal] >= 0)

@@ -19,6 +19,7 @@ import numpy as np
 
 from certq._checks import Progress, check_choice, check_instance, check_lipschitz, renamed
 from certq._executors import Executor, executor
+from certq.abstraction.affine import AffineForm, affine_boxes, affine_form
 from certq.abstraction.baseline import BASELINE_METHODS, centre_abstraction
 from certq.abstraction.enclosures import (METHODS, Ball, ball_constants, reward_bounds,
                                           successor_boxes)
@@ -26,6 +27,7 @@ from certq.abstraction.grid import Grid, InputSet, box_inside, box_meets
 from certq.abstraction.relation import Abstraction, Piece, index_type
 from certq.abstraction.slab import Slab, broadcast_shape
 from certq.abstraction.successors import index_ranges, write_ids
+from certq.inclusion import down, up
 from certq.model import Model
 
 _SLAB_PAIRS = 1 << 16  # pairs evaluated together: large enough for numpy, small for the cache
@@ -119,11 +121,16 @@ def _lipschitz_constants(lipschitz: object, disturbed: bool) -> tuple[float, ...
 
 
 def _terminal_cells(model: Model, grid: Grid) -> tuple[np.ndarray, ...]:
-    """Per cell: inside/meets the goal, inside one/meets some avoid box."""
-    def per_axis(box, test):
+    """Per cell: inside/meets the goal, inside one/meets some avoid box.
+
+    "Meets an avoid box" is decided on a box that holds both the float cell and the exact one
+    (:func:`exact_axis_boxes`), so that an obstacle touching a cell in exact arithmetic is
+    honoured although the float edge falls an ulp short of it; "inside" stays on the float
+    cell, which holds every point ``cell_of`` assigns to it."""
+    def per_axis(box, test, axis_boxes=grid.axis_boxes):
         out = np.ones(grid.shape, bool)
         for k in range(grid.dim):
-            lo, hi = grid.axis_boxes(k)
+            lo, hi = axis_boxes(k)
             t = test(lo, hi, (box[0][k:k + 1], box[1][k:k + 1]))
             out &= t.reshape(broadcast_shape(k, grid.dim, grid.shape[k]))
         return out.reshape(-1)
@@ -134,8 +141,23 @@ def _terminal_cells(model: Model, grid: Grid) -> tuple[np.ndarray, ...]:
     avoid_inside, avoid_meets = none.copy(), none.copy()
     for b in model.avoid:
         avoid_inside |= per_axis(b, box_inside)
-        avoid_meets |= per_axis(b, box_meets)
+        avoid_meets |= per_axis(b, box_meets, lambda k: exact_axis_boxes(grid, k))
     return goal_inside, goal_meets, avoid_inside, avoid_meets
+
+
+def exact_axis_boxes(grid: Grid, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) of the cells along axis k, each (K_k, 1), widened to hold the exact cells too.
+
+    The exact edges are lo + (hi - lo) i / K in real arithmetic, of the grid's float bounds;
+    each is enclosed by rounding every operation outward, and the enclosure is joined with the
+    float edge, so each returned cell holds the float cell and the exact one."""
+    lo, count, edges = grid.lo[k], grid.shape[k], grid.edges[k]
+    steps = np.arange(count + 1) / count  # i / K to nearest; the exact one lies in [0, 1]
+    share_lo, share_hi = np.maximum(down(steps), 0.0), np.minimum(up(steps), 1.0)
+    span = grid.hi[k] - lo  # hi - lo > 0
+    low = np.minimum(down(lo + down(down(span) * share_lo)), edges)
+    high = np.maximum(up(lo + up(up(span) * share_hi)), edges)
+    return low[:-1, None], high[1:, None]
 
 
 def _builder(model: Model, grid: Grid, inp: InputSet, enclosure: str,
@@ -145,6 +167,9 @@ def _builder(model: Model, grid: Grid, inp: InputSet, enclosure: str,
     "lipschitz" the constants used: (L_fx, L_fu), with L_fw for a disturbed model."""
     info: dict = {}
     builder = Builder(model, grid, inp, enclosure, None)
+    if enclosure == "jacobian":  # an affine map's boxes need no tape per cell
+        builder = replace(builder, affine=affine_form(model, inp))
+        info["affine"] = builder.affine is not None
     if enclosure in ("lipschitz", "local-lipschitz"):
         info["eta"] = float(max(np.max(h) for h in grid.half_widths))
         info["mu"] = float(np.max(inp.half_widths)) if inp.half_widths.size else 0.0
@@ -179,6 +204,7 @@ class Builder:
     inputs: InputSet
     enclosure: str
     ball: Ball | None  # (L_fx, L_fu, L_fw, eta, mu, omega) for "lipschitz"
+    affine: AffineForm | None = None  # "jacobian" of an affine map: certq.abstraction.affine
 
     @property
     def row_cells(self) -> int:
@@ -240,7 +266,8 @@ class Builder:
                              rows.cells.stop - start * self.row_cells)
             g_lo[cells_in], g_hi[cells_in] = reward_bounds(self.model, rows, inp)
             lo, hi, undefined = successor_boxes(self.model, rows, inp, self.enclosure,
-                                              self.ball)
+                                              self.ball) if self.affine is None \
+                else affine_boxes(self.affine, rows)
             m = undefined.size
             ranges = index_ranges(grid, self.model.state_bounds, self.model.goal,
                                   [a.reshape(m) for a in lo], [a.reshape(m) for a in hi],

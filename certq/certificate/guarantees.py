@@ -56,6 +56,36 @@ def posterior(abst: Abstraction, sol: Solution) -> Posterior:
                      low_policy)
 
 
+class GapProfile(NamedTuple):
+    """What epsilon, a maximum over every pair, means beside it: the range of the values, and
+    the gap where the controller works."""
+
+    value_range: float  # max sound_high - min sound_low over the live pairs: any bound's width
+    vacuous: bool  # epsilon >= value_range: epsilon says nothing the range does not
+    winning: float | None  # the largest gap over the pairs of the live winning cells
+    winning_cells: int  # how many live cells are winning (0: winning is None)
+    median: float  # of the gap map over the live cells (the higher middle value)
+    p95: float  # its 95th percentile (the next value up)
+
+
+def gap_profile(abst: Abstraction, sol: Solution, post: Posterior,
+                winning: np.ndarray | None) -> GapProfile:
+    """The range of the sound tables over the live pairs, whether epsilon spans it, and the gap
+    over the winning cells (None: none given or none won) and per live cell."""
+    live = ~abst.terminal
+    if not live.any():
+        return GapProfile(0.0, False, None, 0, 0.0, 0.0)
+    with np.errstate(invalid="ignore"):
+        value_range = float(np.max(sol.sound_high[live]) - np.min(sol.sound_low[live]))
+    gap = _pair_gap(sol.sound_high, sol.sound_low)
+    won = live if winning is None else live & winning
+    won_max = float(np.max(gap[won])) if winning is not None and won.any() else None
+    median, p95 = (float(q) for q in np.quantile(post.gap_map[live], [0.5, 0.95],
+                                                 method="higher"))
+    return GapProfile(value_range, bool(post.epsilon >= value_range), won_max,
+                      int(won.sum()) if won_max is not None else 0, median, p95)
+
+
 def iterate_gap(abst: Abstraction, sol: Solution, gamma: float,
                 horizon: int | None) -> float | None:
     """max (q_high^(N) - q_low^(N)) of the exact N-th iterates from the tables' start; None

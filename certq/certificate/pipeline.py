@@ -8,6 +8,8 @@ its statements (certq.certificate.statements).
 
 from __future__ import annotations
 
+import difflib
+import inspect
 import time
 from contextlib import contextmanager
 from typing import Callable, Iterator
@@ -18,8 +20,8 @@ from certq._checks import (Progress, check_choice, check_gamma, check_horizon, c
                            check_real, renamed)
 from certq.abstraction import METHODS, Abstraction, abstract
 from certq.certificate.apriori import eps_corrected, paper_bound
-from certq.certificate.guarantees import (Reach, half_widths, iterate_gap, lmi_check, posterior,
-                                          reach)
+from certq.certificate.guarantees import (Reach, gap_profile, half_widths, iterate_gap,
+                                          lmi_check, posterior, reach)
 from certq.certificate.lipschitz import lipschitz_constants
 from certq.certificate.report import Certificate, plain
 from certq.certificate.statements import statements
@@ -96,6 +98,7 @@ def certify(model: Model, *, cells: object = None, widths: object = None, inputs
     input_widths = renamed(input_widths, mu, "input_widths", "mu", None)
     gamma, horizon = _check_arguments(model, gamma, solver, horizon, L_A, (given, enclosure),
                                       start, objective)
+    _check_solver_options(solver, solver_options)
     bar = progress if progress is not None else (lambda label: None)
     timings: dict[str, float] = {}
     with _timed(timings, "abstract"):
@@ -103,7 +106,7 @@ def certify(model: Model, *, cells: object = None, widths: object = None, inputs
                          bar("abstract"))
     with _timed(timings, "solve"):
         sol = _tables(abst, gamma, solver, bar, dict(solver_options, objective=objective))
-    return _assemble(abst, sol, gamma, horizon, L_A, start, timings)
+    return _assemble(abst, sol, gamma, horizon, L_A, start, timings, bar)
 
 
 def _check_arguments(model: object, gamma: object, solver: object, horizon: object,
@@ -129,12 +132,37 @@ def _check_arguments(model: object, gamma: object, solver: object, horizon: obje
     return gamma, horizon
 
 
+# What certify sets itself of the function that fills the tables: not a solver option.
+_SET_BY_CERTIFY = {"abst", "gamma", "progress", "objective", "solver", "method"}
+
+
+def _check_solver_options(solver: str, options: dict) -> None:
+    """Refuse a keyword that neither certify nor the solver it calls takes, before any work,
+    as Python would refuse it of certify (with the close names)."""
+    function = solve if solver == "vi" else learn
+    taken = set(inspect.signature(function).parameters) - _SET_BY_CERTIFY
+    for name in options:
+        if name not in taken:
+            known = taken | set(inspect.signature(certify).parameters) - {"solver_options"}
+            close = difflib.get_close_matches(name, sorted(known), n=2)
+            hint = f"; did you mean {' or '.join(map(repr, close))}?" if close else ""
+            raise TypeError(f"certify() got an unexpected keyword argument {name!r} (its "
+                            f"solver {solver!r} takes {', '.join(sorted(taken))}){hint}")
+
+
 @contextmanager
-def _timed(timings: dict[str, float], step: str) -> Iterator[None]:
-    """Record the seconds the block takes as ``timings[step]``."""
+def _timed(timings: dict[str, float], step: str,
+           bar: ProgressFactory | None = None) -> Iterator[None]:
+    """Record the seconds the block takes as ``timings[step]``; with ``bar``, report the step
+    as a phase of one unit of work, begun and done."""
+    phase = bar(step) if bar is not None else None
+    if phase is not None:
+        phase(0, 1)
     t0 = time.perf_counter()
     yield
     timings[step] = time.perf_counter() - t0
+    if phase is not None:
+        phase(1, 1)
 
 
 def _abstract(model: Model, cells: object, widths: object, inputs: object,
@@ -160,23 +188,27 @@ def _tables(abst: Abstraction, gamma: float, solver: str, bar: ProgressFactory,
 
 
 def _assemble(abst: Abstraction, sol: Solution, gamma: float, horizon: int | None, L_A: float,
-              start: tuple | None, timings: dict[str, float]) -> Certificate:
+              start: tuple | None, timings: dict[str, float],
+              bar: ProgressFactory) -> Certificate:
     """Every guarantee of the tables, timed step by step, in one Certificate."""
     gap = posterior(abst, sol)
-    with _timed(timings, "lipschitz"):
+    with _timed(timings, "lipschitz", bar):
         values = abst.inputs.centres if abst.inputs.is_finite_set else None
         L = lipschitz_constants(abst.model, input_values=values)
-    with _timed(timings, "bounds"):
+    with _timed(timings, "bounds", bar):
         bounds = _bounds(abst, sol, gamma, horizon, L, L_A)
-    with _timed(timings, "reach"):
+    with _timed(timings, "reach", bar):
         goal = reach(abst, gap.low_policy, start) if sol.objective != "safety" else \
             Reach(None, float(np.mean(sol.winning)), None)
+    winning = sol.winning if sol.objective == "safety" else \
+        None if goal.steps is None else np.isfinite(goal.steps)
     box = None if start is None else (np.asarray(start[0], float).tolist(),
                                       np.asarray(start[1], float).tolist())
     cert = Certificate(abstraction=abst, solution=sol, gamma=gamma, horizon=horizon,
                        epsilon=gap.epsilon, gap_map=gap.gap_map, lipschitz=plain(L),
                        reach_steps=goal.steps, winning_share=goal.winning_share, start=box,
-                       start_steps=goal.start_steps, timings=timings, **bounds)
+                       start_steps=goal.start_steps, timings=timings,
+                       gap_profile=gap_profile(abst, sol, gap, winning), **bounds)
     cert.conditions, cert.notes = statements(cert)
     return cert
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import re
+import textwrap
 from pathlib import Path
 from typing import Sequence
 
@@ -28,6 +29,11 @@ from certq.solution import BatchTrajectory, Trajectory  # noqa: E402
 
 DPI = 120
 _UNREACHED = "#d9d9d9"
+TITLE_WIDTH = 60
+"""Characters per title line: a longer title is wrapped, not cut at the figure's edges."""
+
+Marked = tuple[np.ndarray, str, str]
+"""Cells drawn in one colour instead of their value: (boolean mask per cell, colour, label)."""
 
 
 def state_labels(model: Model) -> list[str]:
@@ -97,6 +103,18 @@ def _extent(abst: Abstraction) -> list[float]:
     return [lo[0], hi[0], 0.0, 1.0] if abst.grid.dim == 1 else [lo[0], hi[0], lo[1], hi[1]]
 
 
+def _title(ax: plt.Axes, text: str) -> None:
+    """The title, wrapped to lines of at most TITLE_WIDTH characters."""
+    ax.set_title(textwrap.fill(text, TITLE_WIDTH))
+
+
+def _note(ax: plt.Axes, text: str | None) -> None:
+    """A sentence at the foot of the axes, for a figure that has nothing to show."""
+    if text:
+        ax.text(0.5, 0.04, textwrap.fill(text, 50), transform=ax.transAxes, ha="center",
+                va="bottom", fontsize=11, bbox={"facecolor": "white", "alpha": 0.85})
+
+
 def _save(fig: plt.Figure, path: str | os.PathLike) -> Path:
     path = Path(path)
     fig.tight_layout()
@@ -131,51 +149,62 @@ def plot_policy(abst: Abstraction, policy: np.ndarray, path: str | os.PathLike,
     bar.ax.set_yticklabels(labels if abst.n_inputs <= 24 else [""] * abst.n_inputs)
     bar.set_label("input applied: " + ", ".join(abst.model.input_names))
     _frame(ax, abst.model)
-    ax.set_title(title + where)
+    _title(ax, title + where)
     if abst.model.goal is not None or abst.model.avoid:
         ax.legend(loc="upper left", fontsize=8)
     return _save(fig, path)
 
 
 def plot_cell_map(abst: Abstraction, values: np.ndarray, path: str | os.PathLike, title: str,
-                  label: str, cmap: str = "viridis", unreached: str | None = None) -> Path:
+                  label: str, cmap: str = "viridis", unreached: str | None = None,
+                  marked: Sequence[Marked] = (), note: str | None = None) -> Path:
     """A value per cell (a curve for a 1-D state); inf cells in light grey, described by
-    ``unreached`` in the legend."""
+    ``unreached`` in the legend; ``marked`` cells in their own colour with their own label;
+    ``note`` written across the map. No colour bar when no cell shows a value."""
     ids, where = _slice(abst)
-    shown = np.asarray(values, float)[ids]
+    shown = np.asarray(values, float)[ids].copy()
+    covered = np.zeros(shown.shape, bool)
+    masks = []
+    for mask, colour, text in marked:
+        masks.append((np.asarray(mask, bool)[ids], colour, text))
+        covered |= masks[-1][0]
+    layers = [(~np.isfinite(shown) & ~covered, _UNREACHED, unreached)] + masks
+    shown[covered] = np.nan
     fig, ax = plt.subplots(figsize=(7, 5))
     if abst.grid.dim == 1:
-        x, y = abst.grid.centres[0], shown[0]
-        bad = ~np.isfinite(y)
-        ax.step(x, np.where(bad, np.nan, y), where="mid", color="k", lw=1.2)
-        ax.fill_between(x, 0, 1, where=bad, step="mid", color=_UNREACHED,
-                        transform=ax.get_xaxis_transform(), label=unreached)
+        ax.step(abst.grid.centres[0], shown[0], where="mid", color="k", lw=1.2)
+        for mask, colour, _ in layers:
+            ax.fill_between(abst.grid.centres[0], 0, 1, where=mask[0], step="mid", color=colour,
+                            transform=ax.get_xaxis_transform())
         _frame(ax, abst.model, curve=True)
         ax.set_ylabel(label)
     else:
         colours = plt.get_cmap(cmap).with_extremes(bad=_UNREACHED)
         im = ax.imshow(np.ma.masked_invalid(shown), origin="lower", extent=_extent(abst),
                        aspect="auto", cmap=colours, interpolation="nearest")
-        fig.colorbar(im, ax=ax).set_label(label)
+        if np.isfinite(shown).any():
+            fig.colorbar(im, ax=ax).set_label(label)
+        for mask, colour, _ in masks:
+            ax.imshow(np.where(mask, 1.0, np.nan), origin="lower", extent=_extent(abst),
+                      aspect="auto", cmap=ListedColormap([colour]), interpolation="nearest")
         _frame(ax, abst.model)
-        if unreached is not None and not np.all(np.isfinite(shown)):
-            ax.add_patch(Rectangle((0, 0), 0, 0, facecolor=_UNREACHED, edgecolor="#737373",
-                                   label=unreached))
-    if unreached is None or np.all(np.isfinite(shown)):
-        handles = [h for h, t in zip(*ax.get_legend_handles_labels()) if t != unreached]
-    else:
-        handles = ax.get_legend_handles_labels()[0]
+    handles = ax.get_legend_handles_labels()[0] + [
+        Rectangle((0, 0), 0, 0, facecolor=colour, edgecolor="#737373", label=text)
+        for mask, colour, text in layers if text is not None and mask.any()]
     if handles:
         ax.legend(handles=handles, loc="upper left", fontsize=8)
-    ax.set_title(title + where)
+    _note(ax, note)
+    _title(ax, title + where)
     return _save(fig, path)
 
 
 def plot_trajectories(model: Model, trajectories: Sequence[Trajectory] | BatchTrajectory,
                       path: str | os.PathLike, title: str | None = None,
-                      reach: tuple[Abstraction, np.ndarray] | None = None) -> Path:
+                      reach: tuple[Abstraction, np.ndarray] | None = None,
+                      note: str | None = None) -> Path:
     """Closed-loop runs of the true model in the plane of the first two states (a 1-D state:
-    against time). ``reach`` = (abstraction, certified steps) shades the certified cells."""
+    against time). ``reach`` = (abstraction, certified steps) shades the certified cells;
+    ``note`` is written across the plot."""
     runs = list(trajectories)
     fig, ax = plt.subplots(figsize=(7, 5))
     if model.n == 1:
@@ -210,5 +239,6 @@ def plot_trajectories(model: Model, trajectories: Sequence[Trajectory] | BatchTr
         if not all(tr.reached_goal for tr in runs):
             ax.plot([], [], "kx", ms=8, label="end of the run")
         ax.legend(loc="best", fontsize=8, framealpha=0.8)
-    ax.set_title(title or f"{model.name}: closed-loop runs on the true model")
+    _note(ax, note)
+    _title(ax, title or f"{model.name}: closed-loop runs on the true model")
     return _save(fig, path)

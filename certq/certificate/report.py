@@ -30,10 +30,20 @@ from pathlib import Path
 import numpy as np
 
 from certq.abstraction import Abstraction
-from certq.certificate.guarantees import half_widths
+from certq.certificate.guarantees import GapProfile, half_widths
 from certq.certificate.reach import region_steps
 from certq.model import Model
 from certq.solution import Solution, policy as refine, simulate
+
+
+NOTHING_CERTIFIED = "no state outside the goal is certified"
+"""What the reach map and the runs' figure say when only goal cells have a count of steps."""
+GOAL_COLOUR = "#a6dba0"
+"""The reach map's colour for goal cells when no other cell is certified."""
+AGREED_LOST_COLOUR = "#4393c3"
+"""The gap map's colour for cells both tables agree are lost (the colour map's black is 0)."""
+RUN_STEPS = 200
+"""The fewest steps of the runs in trajectories.png."""
 
 
 @dataclass(eq=False)
@@ -59,6 +69,7 @@ class Certificate:
     conditions: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
+    gap_profile: GapProfile | None = None  # epsilon's meaning: range, winning cells, quantiles
 
     @property
     def model(self) -> Model:
@@ -111,8 +122,9 @@ class Certificate:
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
-        """Every number of the certificate as plain JSON types (per-cell maps are in save's
-        maps.npz); infinities stay floats (json writes them as Infinity)."""
+        """Every number of the certificate as standard JSON types (per-cell maps are in save's
+        maps.npz): an infinity is the string ``"inf"`` or ``"-inf"``, NaN is None (see
+        :func:`standard_json`), so that ``certificate.json`` is JSON that every parser reads."""
         a, s = self.abstraction, self.solution
         finite = self.reach_steps[np.isfinite(self.reach_steps)] \
             if self.reach_steps is not None else np.zeros(0)
@@ -128,6 +140,7 @@ class Certificate:
                          "init": s.init},
             "gamma": self.gamma, "horizon": self.horizon,
             "epsilon": self.epsilon,
+            "epsilon_profile": None if self.gap_profile is None else self.gap_profile._asdict(),
             "epsilon_apriori": self.epsilon_apriori, "apriori_reason": self.apriori_reason,
             "epsilon_paper": self.epsilon_paper, "epsilon_paper_width": 2 * self.epsilon_paper,
             "iterate_gap": self.iterate_gap, "paper_violated": self.paper_violated,
@@ -138,7 +151,7 @@ class Certificate:
                 "start_steps": self.start_steps},
             "conditions": self.conditions, "notes": self.notes, "timings": self.timings,
         }
-        return plain(out)
+        return standard_json(plain(out))
 
     # ------------------------------------------------------------------ files
     def save(self, directory: str | os.PathLike) -> list[Path]:
@@ -153,7 +166,7 @@ class Certificate:
         """summary.txt and certificate.json."""
         text, numbers_json = out / "summary.txt", out / "certificate.json"
         text.write_text(self.summary() + "\n")
-        numbers_json.write_text(json.dumps(self.to_dict(), indent=2))
+        numbers_json.write_text(json.dumps(self.to_dict(), indent=2, allow_nan=False))
         return [text, numbers_json]
 
     def _write_arrays(self, out: Path) -> list[Path]:
@@ -176,15 +189,49 @@ class Certificate:
                                      f"{name}: {kind} controller (argmax q_{kind})")
                    for kind in ("low", "high")]
         written.append(plots.plot_cell_map(
-            a, self.gap_map, out / "gap.png", f"{name}: gap of the two tables, epsilon = "
-            f"{self.epsilon:.4g} (all inputs)", "q_high - q_low at the low controller's input",
-            cmap="magma"))
+            a, self.gap_map, out / "gap.png",
+            f"{name}: gap of the two tables, {self._gap_words()}",
+            "q_high - q_low at the low controller's input", cmap="magma",
+            marked=self._agreed_lost()))
         if self.reach_steps is not None:
+            nothing = not self.certifies_outside_goal
             written.append(plots.plot_cell_map(
                 a, self.reach_steps, out / "reach.png",
                 f"{name}: certified steps to the goal ({100 * self.winning_share:.1f}% of the "
-                f"box)", "steps, at most", unreached="not certified"))
+                f"box)", "steps, at most", unreached="not certified",
+                marked=[(a.goal_inside, GOAL_COLOUR, "in the goal")] if nothing else (),
+                note=NOTHING_CERTIFIED if nothing else None))
         return written
+
+    @property
+    def certifies_outside_goal(self) -> bool:
+        """Whether some cell not inside the goal has a finite certified count of steps."""
+        return self.reach_steps is not None and bool(np.any(
+            np.isfinite(self.reach_steps) & ~self.abstraction.goal_inside))
+
+    def _gap_words(self) -> str:
+        """epsilon for the gap map's title, and where the gap of most cells lies."""
+        g = self.gap_profile
+        text = f"epsilon = {self.epsilon:.4g} (all inputs)"
+        if g is None:
+            return text
+        return (text + (" is vacuous" if g.vacuous else "")
+                + f"; median {g.median:.3g}, 95% of cells {g.p95:.3g}")
+
+    def _agreed_lost(self) -> list[tuple[np.ndarray, str, str]]:
+        """The live cells both tables agree are lost (not winning, q_low = q_high at the
+        applied input, so the gap is the residual shift alone), in their own colour: a gap
+        near 0 there is agreement on failure, not a tight certificate."""
+        s, a = self.solution, self.abstraction
+        if s.objective == "safety":
+            won, what = s.winning, "both tables agree: not kept safe"
+        elif self.reach_steps is not None:
+            won, what = np.isfinite(self.reach_steps), "both tables agree: never reaches the goal"
+        else:
+            return []
+        applied = (np.arange(a.n_cells), refine(s.q_low, s.q_high, "low"))
+        lost = ~a.terminal & ~won & (s.q_low[applied] == s.q_high[applied])
+        return [(lost, AGREED_LOST_COLOUR, what)] if lost.any() else []
 
     def _write_trajectories(self, out: Path) -> Path:
         """trajectories.png: a few runs of the low controller on the true model."""
@@ -192,10 +239,12 @@ class Certificate:
 
         runs = simulate(self.model, self.solution.controller("low"), self._starts(),
                         steps=self._run_length())
+        nothing = self.reach_steps is not None and not self.certifies_outside_goal
         return plots.plot_trajectories(
             self.model, runs, out / "trajectories.png",
             f"{self.model.name}: low controller on the true model",
-            reach=None if self.reach_steps is None else (self.abstraction, self.reach_steps))
+            reach=None if self.reach_steps is None else (self.abstraction, self.reach_steps),
+            note=f"{NOTHING_CERTIFIED}: these runs start in random cells" if nothing else None)
 
     def _starts(self, count: int = 6) -> np.ndarray:
         """A few start states, seeded: uniform in the start box if given, else in certified
@@ -217,9 +266,13 @@ class Certificate:
         return lo + rng.random(lo.shape) * (hi - lo)
 
     def _run_length(self) -> int:
+        """Steps of the figure's runs: the longest certified count and one more, and at least
+        RUN_STEPS, so that runs from cells of few certified steps (or none) still show where
+        the controller goes."""
         if self.reach_steps is not None and np.isfinite(self.reach_steps).any():
-            return int(np.max(self.reach_steps[np.isfinite(self.reach_steps)])) + 1
-        return 200
+            longest = int(np.max(self.reach_steps[np.isfinite(self.reach_steps)]))
+            return max(RUN_STEPS, longest + 1)
+        return RUN_STEPS
 
 
 def _finite_max(values: np.ndarray) -> float:
@@ -231,7 +284,8 @@ def _bullet(text: str) -> str:
 
 
 def plain(obj: object) -> object:
-    """JSON types all the way down: numpy scalars and arrays to Python, NaN to None."""
+    """Python types all the way down: numpy scalars and arrays to Python, NaN to None
+    (infinities stay floats; :func:`standard_json` turns them into strings for the file)."""
     if isinstance(obj, dict):
         return {str(k): plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -244,4 +298,17 @@ def plain(obj: object) -> object:
         return int(obj)
     if isinstance(obj, numbers.Real):
         return None if math.isnan(obj) else float(obj)
+    return obj
+
+
+def standard_json(obj: object) -> object:
+    """:func:`plain`'s output with every infinity as the string ``"inf"`` or ``"-inf"``: JSON
+    has no infinity (``json.dumps`` would write ``Infinity``, which strict parsers refuse), and
+    ``float()`` reads the strings back."""
+    if isinstance(obj, dict):
+        return {k: standard_json(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [standard_json(v) for v in obj]
+    if isinstance(obj, float) and math.isinf(obj):
+        return "inf" if obj > 0 else "-inf"
     return obj

@@ -15,6 +15,9 @@ from certq.certificate.reach import region_cells
 from certq.certificate.report import Certificate
 from certq.solvers import failure_value
 
+LEARNING_SLACK = 0.1
+"""Learned tables whose residual shift exceeds this share of their range get a warning."""
+
 
 class Statement(NamedTuple):
     """A guarantee (``"condition"``) or a note, in plain words."""
@@ -25,8 +28,8 @@ class Statement(NamedTuple):
 
 def statements(c: Certificate) -> tuple[list[str], list[str]]:
     """The guarantees in plain words (conditions) and what does not hold or apply (notes)."""
-    said = [*_value_bounds(c), *_reach(c), *_start(c), *_steps_reading(c), *_safety(c),
-            *_safe_start(c), *_apriori(c),
+    said = [*_learning(c), *_value_bounds(c), *_reach(c), *_start(c), *_steps_reading(c),
+            *_safety(c), *_safe_start(c), *_apriori(c),
             *_infinite_constants(c), *_paper_bound(c), *_lmi(c), *_inputs(c),
             *_disturbances(c)]
     return ([s.text for s in said if s.kind == "condition"],
@@ -70,9 +73,53 @@ def _value_bounds(c: Certificate) -> list[Statement]:
         f", the true {value} q(x, {'a' if a.inputs.is_finite_set else 'v'}) lies between "
         f"q_low(s, a) and q_high(s, a){' (of every disturbance: see below)' if c.model.p else ''}"
         f" ({tables}). epsilon = {_fmt(c.epsilon)} is the largest "
-        f"gap over all pairs: each table is within epsilon of the true Q-value everywhere. "
-        f"gap.png maps the gap of the input the 'low' controller applies. This needs only a "
-        f"sound abstraction (method {a.method!r}).")
+        f"gap over all pairs: each table is within epsilon of the true Q-value everywhere."
+        f"{_epsilon_meaning(c)} This needs only a sound abstraction (method {a.method!r}).")
+
+
+def _epsilon_meaning(c: Certificate) -> str:
+    """What epsilon says beside its maximum: vacuous or not, over the winning cells, and its
+    distribution over the cells (gap.png)."""
+    g = c.gap_profile
+    if g is None:
+        return " gap.png maps the gap of the input the 'low' controller applies."
+    if g.vacuous:
+        text = (f" That maximum is vacuous: it is at least the range of the values, "
+                f"{_fmt(g.value_range)} (max q_high - min q_low over the live pairs), so it says "
+                f"nothing the range does not; what follows says where the gap is small.")
+    elif 0 < g.value_range < math.inf:
+        text = (f" It is {c.epsilon / g.value_range:.0%} of the range of the values, "
+                f"{_fmt(g.value_range)} (max q_high - min q_low over the live pairs).")
+    else:
+        text = ""
+    if g.winning is not None:
+        where = "safe" if c.solution.objective == "safety" else "certified to reach the goal"
+        text += (f" Over the {g.winning_cells:,} live cells {where}, the gap is at most "
+                 f"{_fmt(g.winning)} (every input).")
+    return text + (f" Per live cell, at the input the 'low' controller applies (gap.png), the "
+                   f"gap is at most {_fmt(g.median)} in half of the cells and at most "
+                   f"{_fmt(g.p95)} in 95% of them.")
+
+
+def _learning(c: Certificate) -> list[Statement]:
+    """Learned tables whose residuals move them far out: learning did not converge."""
+    s = c.solution
+    if s.solver != "q-learning":
+        return []
+    live = ~c.abstraction.terminal
+    shift = max(s.residual_low, s.residual_high) / (1 - s.gamma)
+    with np.errstate(invalid="ignore"):
+        span = float(np.max(s.q_high[live]) - np.min(s.q_low[live])) if live.any() else 0.0
+    if not shift > LEARNING_SLACK * span:
+        return []
+    return _note(
+        f"Warning: learning did not converge. The residuals {_residual(s.residual_low)} (low) "
+        f"and {_residual(s.residual_high)} (high) move the tables outward by residual / (1 - "
+        f"gamma) = {_fmt(shift)}, more than {LEARNING_SLACK:.0%} of their range "
+        f"{_fmt(span)}, so the bounds are loose (epsilon = {_fmt(c.epsilon)}). More episodes "
+        f"(certify(..., solver='q-learning', episodes=...), default 2000), longer ones "
+        f"(max_steps=...) or a smaller alpha tighten them; solver 'vi' (the command line's "
+        f"default) computes the exact fixed points instead.")
 
 
 def _reach(c: Certificate) -> list[Statement]:
@@ -83,6 +130,10 @@ def _reach(c: Certificate) -> list[Statement]:
     if not finite.size:
         return _note("Reach: no cell is certified to reach the goal under the 'low' "
                      "controller; a finer grid or another input set may certify some.")
+    if not np.any(np.isfinite(c.reach_steps) & ~c.abstraction.goal_inside):
+        return _note("Reach: no state outside the goal is certified to reach it under the "
+                     "'low' controller (only the goal's own cells are); a finer grid or "
+                     "another input set may certify some.")
     values = "input values" if c.abstraction.inputs.is_finite_set else "input cells"
     return _condition(
         f"Reach: for every state in the shaded cells of reach.png "
@@ -208,9 +259,10 @@ def _lmi(c: Certificate) -> list[Statement]:
             f"Theorem 6 (LMI on the recursion's matrix, not the one printed in Eq. 37): "
             f"feasible, spectral radius {lmi['spectral_radius']:.4g} < 1, so the Lipschitz "
             f"recursion converges; its fixed point gives L*_x eta + L*_u mu = "
-            f"{_fmt(lmi['eps_inf_paper'])} (the paper claims L_gx eta + L_gu mu = "
-            f"{_fmt(lmi['paper_claimed_limit'])}, which ignores the fixed point's gamma M "
-            f"term).")
+            f"{_fmt(lmi['eps_inf_paper'])}, which is not a bound on these tables (their gap "
+            f"is epsilon = {_fmt(c.epsilon)}; docs/theory.md, section 8). The paper claims "
+            f"L_gx eta + L_gu mu = {_fmt(lmi['paper_claimed_limit'])}, which ignores the "
+            f"fixed point's gamma M term.")
     return _note(
         f"Theorem 6 (LMI): not feasible (status {lmi['status']!r}, spectral radius "
         f"{lmi['spectral_radius']:.4g} >= 1): the Lipschitz recursion diverges, so it gives "

@@ -155,6 +155,22 @@ def warn_unused(w: ca.SX, used_in: ca.SX) -> None:
                       f"dynamics nor the reward", UserWarning, stacklevel=3)
 
 
+def goal_box(goal: object, state_box: Box) -> Box:
+    """The goal, a box that may reach beyond the state box but must meet it: a goal with no
+    point in the closed state box is a slip (no cell lies in it, and the abstraction could
+    only reach it by a jump over the box's face), refused with both boxes named."""
+    lo, hi = checked_box(goal, state_box[0].size, "goal", strict=False)
+    apart = (lo > state_box[1]) | (hi < state_box[0])
+    if np.any(apart):
+        j = int(np.argmax(apart))
+        raise ValueError(f"goal [{lo.tolist()}, {hi.tolist()}] lies entirely outside the state "
+                         f"box [{state_box[0].tolist()}, {state_box[1].tolist()}] (dimension "
+                         f"{j}: goal [{lo[j]}, {hi[j]}], box [{state_box[0][j]}, "
+                         f"{state_box[1][j]}]); a goal must meet the state box, e.g. reach "
+                         f"beyond one of its faces")
+    return lo, hi
+
+
 def avoid_boxes(avoid: object, n: int) -> list[Box]:
     if avoid is None:
         avoid = ()

@@ -16,10 +16,12 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from certq._checks import check_count
 from certq.inclusion import IntervalFunction, check_supported, up
-from certq.model.arguments import (Box, avoid_boxes, checked_box, checked_expression,
+from certq.model.arguments import (Box, avoid_boxes, checked_box, checked_expression, goal_box,
                                    distinct_symbols, disturbance_box, labels, optional_value,
                                    warn_unused)
+from certq.model.macro import repeated, repeated_box, repeated_names
 
 
 def _identifier(name: str) -> str:
@@ -54,7 +56,7 @@ class Model:
         state_bounds, input_bounds: ``(lo, hi)`` boxes; the state box is the domain of interest.
         reward: g(x, u, w), an SX scalar expression or a number (default -1: minimum time).
         goal: optional ``(lo, hi)`` box, absorbing: once entered, value 0. It may reach beyond
-            the state box (e.g. "position >= 0.6").
+            the state box (e.g. "position >= 0.6"), but must meet it (closed boxes).
         avoid: boxes that are absorbing failures worth ``avoid_value``.
         dt, substeps: continuous time is discretised by ``substeps`` RK4 steps over ``dt``,
             the input and the disturbance held constant over the period.
@@ -69,6 +71,11 @@ class Model:
             ``(lo, hi)`` (lo <= hi; a point box is a known parameter) they range over.
             Adversarial: at every step any w of the box may occur, so every enclosure holds for
             all of them and the tables bound the worst case (q_low) and the best case (q_high).
+        steps_per_transition: k >= 1 (default 1). With k > 1 the model's step is k steps of
+            the map (the input held), its reward the sum of their k rewards, its disturbance
+            column k copies of w (a fresh w each step), and the boxes are checked every k
+            steps (:mod:`certq.model.macro`): for a map whose step moves a state far less
+            than a cell. ``step``, ``reward_at`` and every later stage see the k-step model.
 
     Raises:
         TypeError: an argument is the wrong kind of object: x, u or w not ``casadi.SX``,
@@ -78,7 +85,8 @@ class Model:
             or wider than a float can hold, a wrong length or shape, an expression with a free
             symbol, symbols shared between x, u and w, an operation without an interval rule
             (:class:`certq.inclusion.UnsupportedOperation`), dt, substeps, outside_value or
-            avoid_value not a number in range. Each message names the argument.
+            avoid_value not a number in range, a goal that does not meet the state box.
+            Each message names the argument.
 
     Warns:
         UserWarning: a disturbance symbol that neither the dynamics nor the reward uses.
@@ -91,7 +99,8 @@ class Model:
                  avoid_value: float | None = None, state_names: Sequence[str] | None = None,
                  input_names: Sequence[str] | None = None, w: ca.SX | None = None,
                  disturbance_bounds: Sequence | None = None,
-                 disturbance_names: Sequence[str] | None = None) -> None:
+                 disturbance_names: Sequence[str] | None = None,
+                 steps_per_transition: int = 1) -> None:
         if not isinstance(name, str) or not name:
             raise TypeError(f"name must be a non-empty string, got {name!r}")
         self.name = name
@@ -107,6 +116,7 @@ class Model:
                 or substeps < 1:
             raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
         self.substeps = int(substeps)
+        self.steps_per_transition = check_count(steps_per_transition, "steps_per_transition", 1)
         if dt is not None and (isinstance(dt, bool) or not isinstance(dt, numbers.Real)
                                or not math.isfinite(dt) or dt <= 0):
             raise ValueError(f"dt must be a positive finite number or None, got {dt!r}")
@@ -116,10 +126,17 @@ class Model:
         if self.dt is not None:
             rhs = ca.Function("rhs", list(symbols), [expr])
             expr = rk4(rhs, x, u, self.dt, self.substeps, self.w if self.p else None)
-        self.next_state = expr
-        self.reward = checked_expression(reward, symbols, 1, "reward")
-        warn_unused(self.w, ca.vertcat(self.next_state, self.reward))
-        self.goal = None if goal is None else checked_box(goal, self.n, "goal", strict=False)
+        reward = checked_expression(reward, symbols, 1, "reward")
+        warn_unused(self.w, ca.vertcat(expr, reward))
+        if self.steps_per_transition > 1:
+            k = self.steps_per_transition
+            expr, reward, self.w = repeated(x, u, self.w, expr, reward, k)
+            self.p *= k
+            self.disturbance_bounds = repeated_box(self.disturbance_bounds, k)
+            self.disturbance_names = repeated_names(self.disturbance_names, k)
+            symbols = (x, u, self.w) if self.p else (x, u)
+        self.next_state, self.reward = expr, reward
+        self.goal = None if goal is None else goal_box(goal, self.state_bounds)
         self.avoid = avoid_boxes(avoid, self.n)
         self.outside_value = optional_value(outside_value, "outside_value")
         self.avoid_value = optional_value(avoid_value, "avoid_value")
@@ -140,7 +157,9 @@ class Model:
     def __repr__(self) -> str:
         kind = f"continuous, dt={self.dt}, {self.substeps} RK4 substeps" if self.dt else "discrete"
         disturbed = f", p={self.p} disturbances" if self.p else ""
-        return f"Model({self.name!r}, n={self.n}, m={self.m}{disturbed}, {kind})"
+        macro = (f", {self.steps_per_transition} steps per transition"
+                 if self.steps_per_transition > 1 else "")
+        return f"Model({self.name!r}, n={self.n}, m={self.m}{disturbed}, {kind}{macro})"
 
     # ------------------------------------------------------------------ disturbances
     @property

@@ -31,8 +31,9 @@ class Solution:
     operators of docs/abstraction.md): a few ulps for fixed points found by a game, the last
     change for value iteration. ``sound_low`` / ``sound_high`` move the tables outward by
     residual / (1 - gamma), which makes them bounds of the exact fixed points whatever solver
-    produced them. ``iterations`` counts sweeps (``"vi"``), the longest time to the goal
-    (``"game"``), the rounds of the safety games (``"safety"``) or table updates (learning).
+    produced them. ``iterations`` counts sweeps (``"vi"``, ``"strategy"``), the longest time to
+    the goal (``"game"``), the rounds of the safety games (``"safety"``) or table updates
+    (learning).
 
     The safety games' tables (``solver == "safety"``) hold 0 and the failure value; they are
     exact fixed points of the safety operators (docs/abstraction.md, "Safety"), residuals 0.
@@ -42,7 +43,7 @@ class Solution:
     gamma: float
     q_low: np.ndarray  # (n_cells, n_inputs)
     q_high: np.ndarray
-    solver: str  # "vi", "game", "safety", "q-learning", "uniform"
+    solver: str  # "vi", "strategy", "game", "safety", "q-learning", "uniform"
     iterations: int  # sweeps, or table updates for learning
     residual_low: float
     residual_high: float
@@ -145,6 +146,9 @@ class Solution:
         check_instance(abst, Abstraction, "abst")
         name = os.fspath(path)
         try:
+            with open(path, "rb") as fh:  # np.load reads anything else as pickled data
+                if fh.read(4) != b"PK\x03\x04":
+                    raise ValueError("not an .npz archive")
             data = np.load(path, allow_pickle=False)
             if not isinstance(data, np.lib.npyio.NpzFile):
                 raise ValueError("not an .npz archive")

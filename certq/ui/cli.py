@@ -1,9 +1,11 @@
 """The ``certq`` command line: certify a model, list the bundled ones, simulate and export.
 
-A certificate folder holds ``run.json`` (what was asked: model, options, grid, inputs, gamma,
-method, solver) beside the certificate files. ``simulate`` and ``export`` rebuild the
-abstraction from it (it is deterministic), and ``Solution.load`` checks the rebuilt digest
-against the saved tables, so a folder is never paired with the wrong model.
+Every argument is checked before any work (the output paths, the types of model options, the
+start state: :mod:`certq.ui.checks`). ``certify`` writes the certificate folder with ``run.json``
+and the saved abstraction (:mod:`certq.ui.folder`), which ``simulate`` and ``export`` read back
+in a fraction of a second; the tables are checked against it, so a folder is never paired with
+the wrong model. Progress: a bar per phase on a terminal, a line per phase otherwise
+(:mod:`certq.ui.phases`).
 """
 
 from __future__ import annotations
@@ -13,19 +15,23 @@ import ast
 import json
 import os
 import sys
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Sequence
 
 from certq._checks import check_choice
+from certq._version import VERSION
 from certq.abstraction import METHODS
+from certq.certificate import DEFAULT_CELLS, default_cells
 from certq.solution import KINDS
-from certq.solvers import SOUND_SOLVERS
+from certq.solvers import SOLVERS, SOUND_SOLVERS
+from certq.ui.checks import (UserError, check_option_types, check_start, out_file, out_folder,
+                             remove_created)
+from certq.ui.folder import ABSTRACTION_FILE, RUN_FILE, read_run, reload, save_abstraction
+from certq.ui.outcome import certified_steps, outcome
+from certq.ui.phases import Phases
 
-RUN_FILE = "run.json"
-
-
-class UserError(Exception):
-    """A mistake in what the user asked for: reported in one line, without a traceback."""
+__all__ = ["RUN_FILE", "UserError", "build_parser", "main"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -108,79 +114,95 @@ def _grid_args(spec: dict) -> dict:
     return {word: spec[key] for key, word in _GRID_KEYWORDS.items() if spec[key] is not None}
 
 
-def _resolved(spec: dict, abst) -> dict:
-    """The run with the grid and inputs certify actually used (its defaults filled in)."""
-    inputs = abst.inputs
+def _resolved(spec: dict, cert) -> dict:
+    """The run with the grid and inputs certify actually used (its defaults filled in), and the
+    solver that ran (``Solution.solver``) beside the one asked for."""
+    abst, inputs = cert.abstraction, cert.abstraction.inputs
     return {**spec, "cells": list(abst.grid.shape), "eta": None, "mu": None,
             "inputs": None if inputs.is_finite_set else list(inputs.grid.shape),
-            "input_values": inputs.centres.tolist() if inputs.is_finite_set else None}
+            "input_values": inputs.centres.tolist() if inputs.is_finite_set else None,
+            "solver": cert.solution.solver, "solver_asked": spec["solver"]}
 
 
 def _load(spec: dict):
     from certq.model import load_model
 
+    check_option_types(spec["model"], spec["options"])
     return load_model(spec["model"], **spec["options"])
 
 
-def _progress(quiet: bool):
-    from certq.ui.progress import ProgressBar
+def _phases(quiet: bool) -> Phases | None:
+    return None if quiet else Phases()
 
-    return None if quiet else ProgressBar
+
+def _phase(phases: Phases | None, label: str):
+    return nullcontext() if phases is None else phases.phase(label)
 
 
 def cmd_certify(args: argparse.Namespace) -> int:
     from certq.certificate import certify
 
     spec = _run_spec(args)
-    model = _load(spec)
-    out = Path(args.out or Path("certificates") / model.name)
-    cert = certify(model, gamma=spec["gamma"], enclosure=spec["method"],
-                   solver=spec["solver"], horizon=spec["horizon"],
-                   progress=_progress(args.quiet), **_grid_args(spec))
-    cert.save(out)
-    (out / RUN_FILE).write_text(json.dumps(_resolved(spec, cert.abstraction), indent=2))
+    created = out_folder(Path(args.out)) if args.out else []  # before the model is built
+    try:
+        model = _load(spec)
+        out = Path(args.out or Path("certificates") / model.name)
+        if not args.out:
+            created = out_folder(out)
+        phases = _phases(args.quiet)
+        cert = certify(model, gamma=spec["gamma"], enclosure=spec["method"],
+                       solver=spec["solver"], horizon=spec["horizon"], progress=phases,
+                       **_grid_args(spec))
+        with _phase(phases, "figures"):
+            cert.save(out)
+        with _phase(phases, "save abstraction"):
+            save_abstraction(cert.abstraction, out / ABSTRACTION_FILE)
+            (out / RUN_FILE).write_text(json.dumps(_resolved(spec, cert), indent=2))
+    except BaseException:
+        remove_created(created)
+        raise
     if not args.quiet:
         print(cert.summary())
         print(f"\nCertificate written to {out}/")
     return 0
 
 
-def _reload(directory: str, quiet: bool):
-    """The model, abstraction and solution of a certificate folder."""
+def _reload(folder: Path, spec: dict, model, phases: Phases | None):
+    """The abstraction and tables of a certificate folder: the saved abstraction, or a rebuild
+    from run.json for a folder an older certq wrote."""
     from certq.abstraction import abstract
-    from certq.solution import Solution
 
-    folder = Path(directory)
-    run = folder / RUN_FILE
-    if not run.is_file():
-        raise UserError(f"{folder} is not a certq certificate folder (no {RUN_FILE})")
-    try:
-        spec = json.loads(run.read_text())
-    except json.JSONDecodeError as err:
-        raise UserError(f"{run} is damaged: {err}") from None
-    model = _load(spec)
-    bar = _progress(quiet)
-    abst = abstract(model, enclosure=spec["method"], progress=bar("abstract") if bar else None,
-                    **_grid_args(spec))
-    return model, abst, Solution.load(folder / "tables.npz", abst)
+    def rebuild(model, spec):
+        return abstract(model, enclosure=spec["method"], **_grid_args(spec))
+
+    saved = (folder / ABSTRACTION_FILE).is_file()
+    with _phase(phases, "load" if saved else f"abstract (no {ABSTRACTION_FILE}: rebuilt)"):
+        return reload(folder, spec, model, rebuild)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from certq.certificate.plots import plot_trajectories
     from certq.solution import simulate
 
-    model, abst, sol = _reload(args.cert_dir, args.quiet)
-    x0 = np.asarray(args.x0, float)
-    if x0.size != model.n:
-        raise UserError(f"--x0 needs {model.n} numbers for {model.name!r}, got {x0.size}")
-    traj = simulate(model, sol.controller(args.kind), x0, steps=args.steps)
-    out = Path(args.out or Path(args.cert_dir) / f"simulation_{args.kind}.png")
-    plot_trajectories(model, [traj], out, title=f"{model.name}: {args.kind} controller")
+    folder = Path(args.cert_dir)
+    spec = read_run(folder)
+    if args.steps < 0:
+        raise UserError(f"--steps must be a count >= 0, got {args.steps}")
+    model = _load(spec)
+    x0 = check_start(args.x0, model)
+    out = Path(args.out or folder / f"simulation_{args.kind}.png")
+    created = out_file(out)
+    try:
+        phases = _phases(args.quiet)
+        abst, sol = _reload(folder, spec, model, phases)
+        traj = simulate(model, sol.controller(args.kind), x0, steps=args.steps)
+        with _phase(phases, "figure"):
+            plot_trajectories(model, [traj], out, title=f"{model.name}: {args.kind} controller")
+    except BaseException:
+        remove_created(created)
+        raise
     if not args.quiet:
-        status = (f"reached the goal in {traj.steps_to_goal} steps" if traj.reached_goal
-                  else "did not reach the goal")
+        status = outcome(traj, model, sol.objective, certified_steps(folder, abst, x0))
         print(f"From x0 = {x0.tolist()} the {args.kind} controller {status}; plot: {out}")
     return 0
 
@@ -188,18 +210,28 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     from certq.solution import compile_check, controller_c_code, controller_function
 
-    _, _, sol = _reload(args.cert_dir, args.quiet)
-    ctrl = sol.controller(args.kind)
-    out = Path(args.out or Path(args.cert_dir) / "export")
-    out.mkdir(parents=True, exist_ok=True)
-    if args.format == "casadi":
-        path = out / "controller.casadi"
-        controller_function(ctrl).save(str(path))
-        msg = f"casadi.Function saved to {path} (load with casadi.Function.load)"
-    else:
-        path = controller_c_code(ctrl, out)
-        compiled = compile_check(path)
-        msg = f"C code written to {path}" + (" (compiles)" if compiled else " (no C compiler)")
+    folder = Path(args.cert_dir)
+    spec = read_run(folder)
+    model = _load(spec)
+    out = Path(args.out or folder / "export")
+    created = out_folder(out)
+    try:
+        phases = _phases(args.quiet)
+        _, sol = _reload(folder, spec, model, phases)
+        ctrl = sol.controller(args.kind)
+        with _phase(phases, "export"):
+            if args.format == "casadi":
+                path = out / "controller.casadi"
+                controller_function(ctrl).save(str(path))
+                msg = f"casadi.Function saved to {path} (load with casadi.Function.load)"
+            else:
+                path = controller_c_code(ctrl, out)
+                compiled = compile_check(path)
+                msg = f"C code written to {path}" + (" (compiles)" if compiled
+                                                     else " (no C compiler)")
+    except BaseException:
+        remove_created(created)
+        raise
     if not args.quiet:
         print(msg)
     return 0
@@ -213,49 +245,88 @@ def cmd_models(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="certq", description="Certified Q-learning on sound symbolic models.")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+def _solver_help() -> str:
+    ran = ", ".join(repr(name) for name in SOLVERS if name != "auto")
+    return (f"one of {', '.join(SOUND_SOLVERS)}. vi (default): certq.solve with solver='auto', "
+            f"the exact time-to-goal games where they apply (a reward of one negative "
+            f"constant, the default terminal values), value iteration otherwise; q-learning: "
+            f"certq.learn. The summary and run.json name what ran: {ran}, or 'q-learning'")
 
+
+def _cells_help() -> str:
+    return (f"cells per state dimension; one value applies to every dimension (default: about "
+            f"{DEFAULT_CELLS:,} cells, the same count in every dimension: "
+            f"{' x '.join(map(str, default_cells(2)))} in 2-D, "
+            f"{' x '.join(map(str, default_cells(3)))} in 3-D)")
+
+
+def _certify_parser(sub) -> None:
     c = sub.add_parser("certify", help="abstract, solve and certify a model")
-    c.add_argument("model", nargs="?", help="bundled model name or path to a model file")
-    c.add_argument("--cells", type=int, nargs="+", help="cells per state dimension")
-    c.add_argument("--eta", type=float, nargs="+", help="largest cell widths")
-    c.add_argument("--inputs", type=int, nargs="+", help="input cells per input dimension")
-    c.add_argument("--mu", type=float, nargs="+", help="largest input cell widths")
+    c.add_argument("model", nargs="?", help="bundled model name (certq models) or the path of "
+                   "a model file")
+    c.add_argument("--cells", type=int, nargs="+", metavar="N", help=_cells_help())
+    c.add_argument("--eta", type=float, nargs="+", metavar="W",
+                   help="largest cell widths instead of --cells (one value: every dimension)")
+    c.add_argument("--inputs", type=int, nargs="+", metavar="K",
+                   help="input cells per input dimension (default: the input values below)")
+    c.add_argument("--mu", type=float, nargs="+", metavar="W",
+                   help="largest input cell widths instead of --inputs")
     c.add_argument("--input-values", metavar="VALUES",
                    help="finite input set, points split by ';', coordinates by ',': "
-                        "--input-values=-1;0;1 (write '=' when it starts with '-')")
+                        "--input-values=-1;0;1 (write '=' when it starts with '-'); default: "
+                        "the corners and the centre of the input box")
     c.add_argument("--gamma", type=float, help="discount in (0, 1), default 0.99")
-    c.add_argument("--method", choices=METHODS, help="over-approximation (default jacobian)")
-    c.add_argument("--solver", choices=SOUND_SOLVERS, help="default vi")
-    c.add_argument("--horizon", type=int, help="finite horizon for the a-priori bounds")
+    c.add_argument("--method", choices=METHODS, metavar="METHOD",
+                   help=f"over-approximation, one of {', '.join(METHODS)} (default jacobian)")
+    c.add_argument("--solver", choices=SOUND_SOLVERS, help=_solver_help())
+    c.add_argument("--horizon", type=int, help="finite horizon N for the a-priori bounds "
+                   "(default: none, the bounds of the fixed points)")
     c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="model option, repeatable")
+                   help="option of the model's build(), repeatable; a Python literal (1.5, "
+                        "True, [1, 2]) or else a string")
     c.add_argument("--config", help="TOML file with the same keys (flags win)")
-    c.add_argument("--out", help="certificate folder (default certificates/<model>)")
-    c.add_argument("--quiet", action="store_true", help="no progress bars, no summary")
+    c.add_argument("--out", help="certificate folder, created if needed (default "
+                                 "certificates/<model>)")
+    c.add_argument("--quiet", action="store_true", help="no progress, no summary")
     c.set_defaults(func=cmd_certify)
 
-    m = sub.add_parser("models", help="list the bundled models")
-    m.set_defaults(func=cmd_models)
 
+def _reader_parsers(sub) -> None:
+    folder = "a certificate folder written by certq certify"
+    kinds = ", ".join(KINDS)
+    kind = (f"controller, one of {kinds} (default low: argmax q_low, the one the reach "
+            f"certificate speaks of; safe needs a safety certificate)")
     s = sub.add_parser("simulate", help="run the refined controller from a state and plot it")
-    s.add_argument("cert_dir")
-    s.add_argument("--x0", type=float, nargs="+", required=True, help="initial state")
-    s.add_argument("--steps", type=int, default=200)
-    s.add_argument("--kind", choices=KINDS, default="low")
+    s.add_argument("cert_dir", help=folder)
+    s.add_argument("--x0", type=float, nargs="+", required=True, metavar="X",
+                   help="initial state, one number per state dimension, inside the state box "
+                        "(required)")
+    s.add_argument("--steps", type=int, default=200, help="inputs applied at most (default 200)")
+    s.add_argument("--kind", choices=KINDS, default="low", metavar="KIND", help=kind)
     s.add_argument("--out", help="PNG path (default CERT_DIR/simulation_<kind>.png)")
-    s.add_argument("--quiet", action="store_true")
+    s.add_argument("--quiet", action="store_true", help="no progress, no message")
     s.set_defaults(func=cmd_simulate)
 
     e = sub.add_parser("export", help="export the refined controller")
-    e.add_argument("cert_dir")
-    e.add_argument("--format", choices=["casadi", "c"], default="casadi")
-    e.add_argument("--kind", choices=KINDS, default="low")
-    e.add_argument("--out", help="output folder (default CERT_DIR/export)")
-    e.add_argument("--quiet", action="store_true")
+    e.add_argument("cert_dir", help=folder)
+    e.add_argument("--format", choices=["casadi", "c"], default="casadi",
+                   help="casadi: controller.casadi, a saved casadi.Function; c: "
+                        "certq_controller.c and .h, compiled once as a check when a C "
+                        "compiler is found (default casadi)")
+    e.add_argument("--kind", choices=KINDS, default="low", metavar="KIND", help=kind)
+    e.add_argument("--out", help="output folder, created if needed (default CERT_DIR/export)")
+    e.add_argument("--quiet", action="store_true", help="no progress, no message")
     e.set_defaults(func=cmd_export)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="certq", description="Certified Q-learning on sound symbolic models.")
+    p.add_argument("--version", action="version", version=f"certq {VERSION}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    _certify_parser(sub)
+    m = sub.add_parser("models", help="list the bundled models")
+    m.set_defaults(func=cmd_models)
+    _reader_parsers(sub)
     return p
 
 
@@ -273,8 +344,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SyntaxError as err:  # in a user's model file
         print(f"certq: error: {err.filename}:{err.lineno}: {err.msg}", file=sys.stderr)
         return 2
-    except (ValueError, TypeError, LookupError, FileNotFoundError, MemoryError,
-            PermissionError, IsADirectoryError) as err:
+    except (ValueError, TypeError, LookupError, MemoryError, OSError) as err:
         if os.environ.get("CERTQ_DEBUG"):
             raise
         print(f"certq: error: {_one_line(err)}", file=sys.stderr)
