@@ -171,6 +171,38 @@ def test_dcdc_boxes_hold_the_exact_map_at_cell_corners():
         assert all(Fraction(l[i]) <= exact[i] <= Fraction(h[i]) for i in range(2))
 
 
+@pytest.mark.parametrize("compiled", [True, False])
+def test_boxes_without_the_float_margin_hold_the_exact_real_image(compiled, monkeypatch):
+    """With the float-evaluation margin set to 0 (a map whose float evaluation were exact),
+    each box must still hold the exact real image of its cell, input cell and disturbance box,
+    computed term by term in Fractions: the margin covers Model.step's rounding, not the
+    box's own, so every rounding of the path must be outward on its own (decimal
+    coefficients, cells and disturbances, whose products round)."""
+    import certq.abstraction.affine as affine
+
+    model = _linear(0.05)
+    monkeypatch.setattr(affine, "_domain_margins",
+                        lambda m, lo, hi: [np.zeros(len(np.frombuffer(lo)) // (m.m + m.p))]
+                        * m.n)
+    affine._form.cache_clear()
+    grid = Grid(*model.state_bounds, [21, 19])
+    inp = _inputs(model, cells=[3])
+    with native.disabled(not compiled):
+        lo, hi, _ = affine_boxes(affine_form(model, inp), Slab.of(grid, 0, grid.shape[0]))
+    affine._form.cache_clear()
+    A = 0.9 * np.eye(2) + 0.13 * np.eye(2, k=1) - 0.07 * np.eye(2, k=-1)
+    edges = [[Fraction(e) for e in axis] for axis in grid.edges]
+    u_edges = [(Fraction(a), Fraction(b)) for a, b in zip(inp.lo[:, 0], inp.hi[:, 0])]
+    for i in range(2):
+        for c0, c1, k in np.ndindex(21, 19, 3):
+            terms = [sorted((Fraction(A[i, j]) * edges[j][c], Fraction(A[i, j]) * edges[j][c + 1]))
+                     for j, c in enumerate((c0, c1))]
+            terms.append(sorted(Fraction(0.2) * v for v in u_edges[k]))
+            least = sum(t[0] for t in terms) - Fraction(0.05)
+            most = sum(t[1] for t in terms) + Fraction(0.05)
+            assert Fraction(lo[i][c0, c1, k]) <= least and most <= Fraction(hi[i][c0, c1, k])
+
+
 # ------------------------------------------------------------------ twins
 @pytest.mark.parametrize("name", ["dcdc", "3-d, 70 inputs", "1-d"])
 def test_compiled_boxes_equal_numpy_bit_for_bit(name):

@@ -181,8 +181,11 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant("bellman-high-product-both", "q_high's gamma * w to nearest in all three twins",
            _backups(_BACKUP_HIGH, "up", True), twins=True, first=(EXACT,)),
     Mutant("sweep-worst-is-best", "value iteration backs q_low up with the greatest successor "
-           "value", (Patch(BELLMAN, "worst = np.minimum.reduceat(v_low[abst.indices]",
-                           "worst = np.maximum.reduceat(v_low[abst.indices]"),)),
+           "value, in numpy and solve_kernel.c",
+           (Patch(BELLMAN, "worst = np.minimum.reduceat(v_low[abst.indices]",
+                  "worst = np.maximum.reduceat(v_low[abst.indices]"),
+            Patch(SOLVE_C, "worst = x < worst ? x : worst;", "worst = x > worst ? x : worst;")),
+           twins=True),
     Mutant("residual-nearest-both", "the residual max |T q - q| not rounded up, in numpy and "
            "solve_kernel.c",
            (_nearest(BELLMAN, "return float(up(np.max(d))) if d.size else 0.0", "up"),
@@ -244,7 +247,7 @@ MUTANTS: tuple[Mutant, ...] = (
                              "[[fx, la * fx], [fu, la * fu]]"),),
            first=("tests/test_stability.py", EXACT)),
     Mutant("apriori-hull-nearest", "the corrected recursion's coefficient Dg + c w added to "
-           "nearest", (_nearest(APRIORI, "vals = up(dg + np.where(w == 0, 0.0, up(c * w)))",
+           "nearest", (_nearest(APRIORI, "vals = up(dg + np.where(w == 0, 0.0, c * w))",
                                 "up"),), first=(EXACT,)),
     Mutant("apriori-limit-discount-nearest", "the corrected recursion's fixed point divides by "
            "1 - gamma to nearest", (_nearest(APRIORI, "margin = float(down(1.0 - gamma))",

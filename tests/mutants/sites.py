@@ -28,9 +28,10 @@ SITES = "tests/test_rounding_sites.py"
 
 _INCLUSION = ("tests/test_interval.py", "tests/test_inclusion.py", "tests/test_native.py",
               "tests/test_float_error.py", "tests/test_float_map.py")
-_ABSTRACTION = (EXACT, SITES, EDGES, "tests/test_abstraction.py", "tests/test_successors.py",
-                "tests/test_soundness.py")
-_SOLUTION = (EXACT, "tests/test_solve.py", "tests/test_learn.py", "tests/test_theorem3.py")
+_ABSTRACTION = (EXACT, SITES, EDGES, "tests/test_affine.py", "tests/test_avoid_edges.py",
+                "tests/test_abstraction.py", "tests/test_successors.py", "tests/test_soundness.py")
+_SOLUTION = (EXACT, "tests/test_sweep_kernel.py", "tests/test_solve.py", "tests/test_strategy.py",
+             "tests/test_learn.py", "tests/test_theorem3.py")
 _CERTIFICATE = (EXACT, SITES, "tests/test_apriori.py", "tests/test_stability.py",
                 "tests/test_lipschitz.py")
 KILLERS: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -39,6 +40,7 @@ KILLERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("certq/native/interval.c", ("tests/test_inclusion.py", "tests/test_native.py")
      + _INCLUSION),
     ("certq/native/solve_kernel.c", _SOLUTION),
+    ("certq/native/affine.c", _ABSTRACTION),
     ("certq/native/learn_kernel.c", (EXACT, "tests/test_learn.py")),
     ("certq/model/", (SITES, EXACT, "tests/test_model.py", "tests/test_disturbances.py")),
     ("certq/abstraction/", _ABSTRACTION),
