@@ -203,6 +203,31 @@ def test_boxes_without_the_float_margin_hold_the_exact_real_image(compiled, monk
             assert Fraction(lo[i][c0, c1, k]) <= least and most <= Fraction(hi[i][c0, c1, k])
 
 
+def test_each_axis_share_is_rounded_outward_on_its_own():
+    """axis_terms' bounds of A_ij x_j over a cell, [min(a_lo c, a_hi c) - |A| r, max + |A| r],
+    against Fractions, on the inputs where its roundings matter: products that cancel the
+    radius (a c close to |A| r) and decimal coefficients, centres and half-widths."""
+    from certq.abstraction.affine import AffineForm, axis_terms
+
+    rng = np.random.default_rng(11)
+    k, n, cells = 4, 3, 500
+    a = rng.integers(-999, 1000, (k, n, n)) / 10.0 ** rng.integers(1, 4, (k, n, n))
+    a_lo, a_hi = a, a + rng.integers(0, 3, a.shape) * np.spacing(np.abs(a) + 1.0)
+    mag = np.maximum(np.abs(a_lo), np.abs(a_hi))
+    form = AffineForm(a_lo, a_hi, mag, np.zeros((k, n)), np.zeros((k, n)))
+    halves = rng.integers(1, 999, cells) / 10.0 ** rng.integers(1, 5, cells)
+    centres = np.where(rng.random(cells) < 0.5, halves, -halves)  # |c| = r: a c = +-|A| r
+    centres = np.where(rng.random(cells) < 0.3, rng.integers(-99, 99, cells) / 7.0, centres)
+    for j in range(n):
+        t_lo, t_hi = axis_terms(form, centres, halves, j)
+        for kk, i, c in np.ndindex(k, n, cells):
+            lo_a, hi_a = Fraction(a_lo[kk, i, j]), Fraction(a_hi[kk, i, j])
+            x, r = Fraction(centres[c]), Fraction(halves[c])
+            m = Fraction(mag[kk, i, j]) * r
+            assert Fraction(t_lo[kk, i, c]) <= min(lo_a * x, hi_a * x) - m
+            assert Fraction(t_hi[kk, i, c]) >= max(lo_a * x, hi_a * x) + m
+
+
 # ------------------------------------------------------------------ twins
 @pytest.mark.parametrize("name", ["dcdc", "3-d, 70 inputs", "1-d"])
 def test_compiled_boxes_equal_numpy_bit_for_bit(name):
