@@ -12,7 +12,6 @@ from hypothesis import given, settings, strategies as st
 
 import certq
 from certq.abstraction import Grid
-from certq.abstraction.build import exact_axis_boxes
 
 
 def _exact_edges(lo: float, hi: float, count: int) -> list[Fraction]:
@@ -26,7 +25,7 @@ def test_the_widened_cells_hold_the_float_and_the_exact_cells(lo: float, width: 
                                                               count: int) -> None:
     hi = lo + width
     grid = Grid([lo], [hi], [count])
-    low, high = (v[:, 0] for v in exact_axis_boxes(grid, 0))
+    low, high = (v[:, 0] for v in grid.exact_axis_boxes(0))
     exact = _exact_edges(lo, hi, count)
     edges = grid.edges[0]
     for i in range(count):

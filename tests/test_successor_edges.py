@@ -22,7 +22,6 @@ import pytest
 import certq
 from certq import native
 from certq.abstraction import GOAL, OUTSIDE, Grid
-from certq.abstraction.build import exact_axis_boxes
 from certq.abstraction.successors import index_ranges, write_ids
 from certq.solution.bellman import terminal_values
 
@@ -216,7 +215,7 @@ def test_terminal_cells_and_values_at_the_faces(shift: int) -> None:
                       (abst.avoid_inside, avoid_inside)):
         np.testing.assert_array_equal(got, want)
     # "meets an avoid box" is decided on each cell widened to hold its exact cell too
-    (xl, xh), (yl, yh) = (exact_axis_boxes(grid, k) for k in range(2))
+    (xl, xh), (yl, yh) = (grid.exact_axis_boxes(k) for k in range(2))
     along_x = ((xl <= avoid[1][0]) & (xh >= avoid[0][0]))[:, 0]
     along_y = ((yl <= avoid[1][1]) & (yh >= avoid[0][1]))[:, 0]
     widened = along_x[:, None] & along_y[None, :]

@@ -27,7 +27,6 @@ from certq.abstraction.grid import Grid, InputSet, box_inside, box_meets
 from certq.abstraction.relation import Abstraction, Piece, index_type
 from certq.abstraction.slab import Slab, broadcast_shape
 from certq.abstraction.successors import index_ranges, write_ids
-from certq.inclusion import down, up
 from certq.model import Model
 
 _SLAB_PAIRS = 1 << 16  # pairs evaluated together: large enough for numpy, small for the cache
@@ -124,7 +123,7 @@ def _terminal_cells(model: Model, grid: Grid) -> tuple[np.ndarray, ...]:
     """Per cell: inside/meets the goal, inside one/meets some avoid box.
 
     "Meets an avoid box" is decided on a box that holds both the float cell and the exact one
-    (:func:`exact_axis_boxes`), so that an obstacle touching a cell in exact arithmetic is
+    (:meth:`Grid.exact_axis_boxes`), so that an obstacle touching a cell in exact arithmetic is
     honoured although the float edge falls an ulp short of it; "inside" stays on the float
     cell, which holds every point ``cell_of`` assigns to it."""
     def per_axis(box, test, axis_boxes=grid.axis_boxes):
@@ -141,23 +140,8 @@ def _terminal_cells(model: Model, grid: Grid) -> tuple[np.ndarray, ...]:
     avoid_inside, avoid_meets = none.copy(), none.copy()
     for b in model.avoid:
         avoid_inside |= per_axis(b, box_inside)
-        avoid_meets |= per_axis(b, box_meets, lambda k: exact_axis_boxes(grid, k))
+        avoid_meets |= per_axis(b, box_meets, grid.exact_axis_boxes)
     return goal_inside, goal_meets, avoid_inside, avoid_meets
-
-
-def exact_axis_boxes(grid: Grid, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi) of the cells along axis k, each (K_k, 1), widened to hold the exact cells too.
-
-    The exact edges are lo + (hi - lo) i / K in real arithmetic, of the grid's float bounds;
-    each is enclosed by rounding every operation outward, and the enclosure is joined with the
-    float edge, so each returned cell holds the float cell and the exact one."""
-    lo, count, edges = grid.lo[k], grid.shape[k], grid.edges[k]
-    steps = np.arange(count + 1) / count  # i / K to nearest; the exact one lies in [0, 1]
-    share_lo, share_hi = np.maximum(down(steps), 0.0), np.minimum(up(steps), 1.0)
-    span = grid.hi[k] - lo  # hi - lo > 0
-    low = np.minimum(down(lo + down(down(span) * share_lo)), edges)
-    high = np.maximum(up(lo + up(up(span) * share_hi)), edges)
-    return low[:-1, None], high[1:, None]
 
 
 def _builder(model: Model, grid: Grid, inp: InputSet, enclosure: str,

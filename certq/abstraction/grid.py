@@ -14,7 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
-from certq.inclusion import up
+from certq.inclusion import down, up
 
 OUTSIDE = -1
 """Successor id and cell id for 'outside the state box' (and for points that are not real)."""
@@ -89,6 +89,20 @@ class Grid:
         """(lo, hi) of the cells along axis k, each of shape (K_k, 1)."""
         e = self.edges[k]
         return e[:-1, None], e[1:, None]
+
+    def exact_axis_boxes(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`axis_boxes` widened to hold the exact cells too, each (K_k, 1).
+
+        The exact edges are lo + (hi - lo) i / K in real arithmetic, of the grid's float bounds;
+        each is enclosed by rounding every operation outward, and the enclosure is joined with
+        the float edge, so each returned cell holds the float cell and the exact one."""
+        lo, count, edges = self.lo[k], self.shape[k], self.edges[k]
+        steps = np.arange(count + 1) / count  # i / K to nearest; the exact one lies in [0, 1]
+        share_lo, share_hi = np.maximum(down(steps), 0.0), np.minimum(up(steps), 1.0)
+        span = self.hi[k] - lo  # hi - lo > 0
+        low = np.minimum(down(lo + down(down(span) * share_lo)), edges)
+        high = np.maximum(up(lo + up(up(span) * share_hi)), edges)
+        return low[:-1, None], high[1:, None]
 
     def locate(self, X: np.ndarray) -> np.ndarray:
         """Per-axis cell indices (N, dim) of the partition cell holding each point; -1 outside."""
