@@ -6,14 +6,14 @@ from certq.abstraction import BASELINE_METHODS, GOAL, METHODS, OUTSIDE, Abstract
 from certq.certificate import (Certificate, Discretization, certify, eps_apriori, eps_corrected,
                                lipschitz_constants, paper_bound, reach_steps, region_steps,
                                select_discretization)
-from certq.model import Model, list_models, load_model
+from certq.model import Model, find_model, list_models, load_model
 from certq.solution import Solution, simulate
 from certq.solvers import learn, learn_uniform, solve
 
 __all__ = [
     "BASELINE_METHODS", "GOAL", "METHODS", "OUTSIDE", "Abstraction", "Certificate",
     "Discretization", "Model", "Solution", "abstract", "certify", "eps_apriori",
-    "eps_corrected", "learn", "learn_uniform", "lipschitz_constants", "list_models",
+    "eps_corrected", "find_model", "learn", "learn_uniform", "lipschitz_constants", "list_models",
     "load_model", "paper_bound", "reach_steps", "region_steps", "select_discretization",
     "simulate", "solve",
 ]

@@ -37,6 +37,8 @@ INPUT_BOUNDS = ([1.0], [2.0])
 INPUT_VALUES = np.array([[1.0], [2.0]])
 SAFE_SET = ([1.15, 5.45], [1.55, 5.85])
 AVOID = ([SAFE_SET[1][0], STATE_BOUNDS[0][1]], [STATE_BOUNDS[1][0], STATE_BOUNDS[1][1]])
+DEFAULTS = {"cells": CELLS, "input_values": INPUT_VALUES, "objective": "safety"}
+"""``certq certify dcdc``: SCOTS's grid, the two modes, the safety game."""
 
 # SCOTS's parameters.
 XC, XL, RC, RL, RO, VS = 70.0, 3.0, 0.005, 0.05, 1.0, 1.0

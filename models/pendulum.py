@@ -29,7 +29,8 @@ from certq.model.model import Model
 
 def build(dt: float = 0.05, substeps: int = 4, gravity: float = 9.81, length: float = 1.0,
           mass: float = 1.0, damping: float = 0.1, max_torque: float = 2.0,
-          max_speed: float = 8.0, goal_radius: float = 0.05) -> Model:
+          max_speed: float = 8.0, goal_radius: float = 0.2,
+          steps_per_transition: int = 1) -> Model:
     """The damped pendulum.
 
     Args:
@@ -38,7 +39,11 @@ def build(dt: float = 0.05, substeps: int = 4, gravity: float = 9.81, length: fl
         damping: b, the viscous damping rate (1/s).
         max_torque: the input box is [-max_torque, max_torque] (N m).
         max_speed: the state box in omega is [-max_speed, max_speed] (rad/s).
-        goal_radius: half-width of the goal box around rest (rad and rad/s).
+        goal_radius: half-width of the goal box around rest (rad and rad/s). At 0.05 the
+            goal is about two cells wide in omega on the default 400 x 400 grid and almost
+            nothing is certified; 0.2 certifies about 65% of the state box.
+        steps_per_transition: time steps per transition of the abstraction, see
+            :class:`certq.Model`.
     """
     x = ca.SX.sym("x", 2)
     u = ca.SX.sym("u")
@@ -50,5 +55,6 @@ def build(dt: float = 0.05, substeps: int = 4, gravity: float = 9.81, length: fl
                  reward=-(theta ** 2 + 0.1 * omega ** 2 + 0.01 * u ** 2),
                  goal=([-goal_radius, -goal_radius], [goal_radius, goal_radius]),
                  dt=dt, substeps=substeps, name="pendulum",
+                 steps_per_transition=steps_per_transition,
                  state_names=("angle [rad]", "angular velocity [rad/s]"),
                  input_names=("torque [N m]",))

@@ -43,6 +43,9 @@ OBSTACLES = ((1.0, 1.2, 0.0, 9.0), (2.2, 2.4, 0.0, 5.0), (2.2, 2.4, 6.0, 10.0),
              (8.4, 9.3, 8.3, 8.5), (9.3, 10.0, 7.1, 7.3), (8.4, 9.3, 5.9, 6.1),
              (9.3, 10.0, 4.7, 4.9), (8.4, 9.3, 3.5, 3.7), (9.3, 10.0, 2.3, 2.5))
 TARGET = (9.0, 9.5, 0.0, 0.5)
+DEFAULTS = {"cells": CELLS, "input_values": INPUT_VALUES}
+"""``certq certify scots_vehicle``: SCOTS's grid and inputs (the maze's walls are one cell
+thick at it; a coarser grid closes the corridors)."""
 
 
 def _planar_box(rect: tuple[float, float, float, float]) -> tuple[list[float], list[float]]:

@@ -18,14 +18,23 @@ import casadi as ca
 
 from certq.model.model import Model
 
+DEFAULTS = {"options": {"steps_per_transition": 20}}
+"""``certq certify van_der_pol``: one transition is 20 Euler steps (0.2 s). One step of 0.01 s
+moves a state far less than a cell of a 400 x 400 grid, so almost every successor set holds its
+own cell, and the pessimistic game may stay there forever: nothing is certified. With 20 steps
+the defaults certify about 70% of the state box."""
 
-def build(tau: float = 0.01, zeta: float = 2.0, goal_radius: float = 0.1) -> Model:
+
+def build(tau: float = 0.01, zeta: float = 2.0, goal_radius: float = 0.1,
+          steps_per_transition: int = 1) -> Model:
     """The paper's Van der Pol oscillator.
 
     Args:
         tau: the Euler time step (the paper: 0.01).
         zeta: the damping parameter (the paper: 2).
         goal_radius: half-width of the goal box around the origin.
+        steps_per_transition: Euler steps per transition of the abstraction (the paper: 1;
+            ``DEFAULTS``: 20), see :class:`certq.Model`.
     """
     x = ca.SX.sym("x", 2)
     u = ca.SX.sym("u")
@@ -37,6 +46,6 @@ def build(tau: float = 0.01, zeta: float = 2.0, goal_radius: float = 0.1) -> Mod
                  input_bounds=([-1.0], [1.0]),
                  reward=-(pos ** 2 + vel ** 2),
                  goal=([-goal_radius, -goal_radius], [goal_radius, goal_radius]),
-                 name="van_der_pol",
+                 name="van_der_pol", steps_per_transition=steps_per_transition,
                  state_names=("x", "v"),
                  input_names=("u",))

@@ -117,15 +117,17 @@ def lmi_check(L: dict, gamma: float, L_A: float, eta: float, mu: float) -> dict:
 class Reach(NamedTuple):
     """The reach certificate of the low controller (all None / 0 without a goal)."""
 
-    steps: np.ndarray | None  # (n_cells,) certified steps to the goal
+    steps: np.ndarray | None  # (n_cells,) certified steps of the model's map to the goal
     winning_share: float  # the share of cells where that is finite
     start_steps: float | None  # the most steps from the start box, if one is given
 
 
 def reach(abst: Abstraction, low_policy: np.ndarray, start: tuple | None) -> Reach:
-    """Certified steps to the goal per cell and from the start box (certq.certificate.reach)."""
+    """Certified steps to the goal per cell and from the start box (certq.certificate.reach),
+    counted in steps of the model's map: a macro model's transition is ``steps_per_transition``
+    of them."""
     if abst.model.goal is None:
         return Reach(None, 0.0, None)
-    steps = reach_steps(abst, low_policy)
+    steps = reach_steps(abst, low_policy) * abst.model.steps_per_transition
     start_steps = None if start is None else region_steps(abst, steps, *start)
     return Reach(steps, float(np.mean(np.isfinite(steps))), start_steps)

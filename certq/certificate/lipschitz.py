@@ -12,6 +12,8 @@ evaluating the interval Jacobian (of :func:`certq.inclusion.differentiable_form`
 by fmin/fmax costs the hull of its branches) over every box of a moderate grid and taking the
 largest row sum: the grid's boxes cover the domain, so the maximum over them is a sound bound
 of the sup, and the mean-value inequality on the convex box turns it into a Lipschitz constant.
+Each tape is bounded once, on one grid, with the numpy evaluator: compiling it to C would take
+seconds (a 10-step RK4 Jacobian, 20 s on a cold cache), evaluating it a fraction of one.
 
 A map that may jump is not Lipschitz: where the interval image of f or g flags a possible jump
 on some box (an undecided comparison, if_else, floor, ...) or an undefined point, the constant
@@ -117,9 +119,9 @@ def lipschitz_constants(model: Model, *, input_values: object = None,
             parts.append(("w", box_inputs, range(n + m, n + m + model.p)))
         for part, inputs, cols in parts:
             grid = states + [inputs]
-            image = bound_on_grid(expr, axes, grid, what)
+            image = bound_on_grid(expr, axes, grid, what, backend="numpy")
             jac = bound_on_grid(ca.jacobian(differentiable_form(expr, z), z), axes, grid,
-                                f"{what} Jacobian")
+                                f"{what} Jacobian", backend="numpy")
             jumps, undefined = _flagged(image, rows)
             total = int(np.prod(image.grid_shape))
             key = f"L_{name}{part}"

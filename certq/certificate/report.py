@@ -7,7 +7,8 @@ guarantee (docs/theory.md gives each statement, its proof and its conditions):
   Q-value of a state in a cell lies between the two tables, so each is within epsilon of it;
 * ``reach_steps``: for every cell, the most steps the ``"low"`` controller needs to reach the
   goal from any of its states (certq.certificate.reach), and ``winning_share``, the share of
-  the state box where that is finite;
+  the state box where that is finite. Steps are those of the model's map: a transition of a
+  macro model (``steps_per_transition=k``) counts k;
 * ``epsilon_apriori``: the corrected a-priori bound (certq.certificate.apriori), or inf with
   the reason;
 * ``epsilon_paper`` and ``lmi``: the paper's Theorem 5 bound and Theorem 6 LMI, reported beside
@@ -134,12 +135,13 @@ class Certificate:
                             "input_values": a.inputs.is_finite_set,
                             "inputs": a.inputs.centres.tolist(), "method": a.method,
                             "transitions": a.n_transitions, "digest": a.digest,
-                            "eta": self.eta, "mu": self.mu},
+                            "eta": self.eta, "mu": self.mu,
+                            "steps_per_transition": self.model.steps_per_transition},
             "solution": {"solver": s.solver, "iterations": s.iterations,
                          "residual_low": s.residual_low, "residual_high": s.residual_high,
                          "init": s.init},
-            "gamma": self.gamma, "horizon": self.horizon,
-            "epsilon": self.epsilon,
+            "gamma": self.gamma, "horizon": self.horizon, "objective": s.objective,
+            "winning_share": self.winning_share, "epsilon": self.epsilon,
             "epsilon_profile": None if self.gap_profile is None else self.gap_profile._asdict(),
             "epsilon_apriori": self.epsilon_apriori, "apriori_reason": self.apriori_reason,
             "epsilon_paper": self.epsilon_paper, "epsilon_paper_width": 2 * self.epsilon_paper,
@@ -271,7 +273,7 @@ class Certificate:
         the controller goes."""
         if self.reach_steps is not None and np.isfinite(self.reach_steps).any():
             longest = int(np.max(self.reach_steps[np.isfinite(self.reach_steps)]))
-            return max(RUN_STEPS, longest + 1)
+            return max(RUN_STEPS, longest // self.model.steps_per_transition + 1)
         return RUN_STEPS
 
 

@@ -135,11 +135,15 @@ def _reach(c: Certificate) -> list[Statement]:
                      "'low' controller (only the goal's own cells are); a finer grid or "
                      "another input set may certify some.")
     values = "input values" if c.abstraction.inputs.is_finite_set else "input cells"
+    k = c.model.steps_per_transition
+    macro = "" if k == 1 else (
+        f" (steps of the model's map: the controller holds its input for {k} of them, and the "
+        f"state box, the goal and the avoid boxes are checked every {k} steps)")
     return _condition(
         f"Reach: for every state in the shaded cells of reach.png "
         f"({100 * c.winning_share:.1f}% of the state box), the 'low' controller (argmax "
         f"q_low, applying its {values[:-1]}) reaches the goal within the cell's number "
-        f"of steps, at most {int(finite.max())}, without leaving the state box or "
+        f"of steps, at most {int(finite.max())}{macro}, without leaving the state box or "
         f"entering an avoid box. It is a property of the abstraction's closed loop, "
         f"whatever the reward. Over these cells the gap of the applied input is at most "
         f"{_fmt(float(np.max(c.gap_map[np.isfinite(c.reach_steps)])))}.")
@@ -184,12 +188,14 @@ def _safety(c: Certificate) -> list[Statement]:
         return _note("Safety: no cell is certified safe; a finer grid or another input set may "
                      "certify some.")
     disturbed = ", whatever the disturbances do" if c.model.p else ""
+    k = c.model.steps_per_transition
+    macro = "" if k == 1 else f" (checked every {k} steps of the model's map)"
     return _condition(
         f"Safety: every state of the {int(winning.sum()):,} winning cells "
         f"({100 * c.winning_share:.1f}% of the state box) stays in the box and out of the "
-        f"avoid boxes forever under the 'safe' controller (the first input whose successor "
-        f"cells all are winning){disturbed}. It is a property of the abstraction's closed "
-        f"loop (method {c.abstraction.method!r}), whatever the reward and gamma.")
+        f"avoid boxes forever{macro} under the 'safe' controller (the first input whose "
+        f"successor cells all are winning){disturbed}. It is a property of the abstraction's "
+        f"closed loop (method {c.abstraction.method!r}), whatever the reward and gamma.")
 
 
 def _safe_start(c: Certificate) -> list[Statement]:

@@ -62,23 +62,27 @@ class GridTape:
     shape: tuple[int, int]
 
 
-def grid_tape(expr: ca.SX, axes: Sequence[ca.SX], what: str = "expression") -> GridTape:
+def grid_tape(expr: ca.SX, axes: Sequence[ca.SX], what: str = "expression",
+              backend: str = "auto") -> GridTape:
     """The tape that :func:`bound_on_grid` evaluates; ``axes[k]`` is a column of symbols that
     vary together along grid axis k. Made (serialised, read and compiled) once per process for
     each tape, but the serialisation itself costs milliseconds: a caller bounding the same
-    expression over many slabs keeps the GridTape."""
-    fn = _grid_function(ca.Function("grid", [ca.vertcat(*axes)], [ca.vec(expr)]).serialize(), what)
-    return GridTape(fn, expr.shape)
+    expression over many slabs keeps the GridTape. ``backend`` is the
+    :class:`IntervalFunction` evaluator."""
+    serialized = ca.Function("grid", [ca.vertcat(*axes)], [ca.vec(expr)]).serialize()
+    return GridTape(_grid_function(serialized, what, backend), expr.shape)
 
 
 def bound_on_grid(expr: ca.SX, axes: Sequence[ca.SX], boxes: Sequence[Pair],
-                  what: str = "expression") -> GridBounds:
+                  what: str = "expression", backend: str = "auto") -> GridBounds:
     """Bound every entry of ``expr`` over the product grid of per-axis boxes.
 
     ``boxes[k] = (lo, hi)`` holds the intervals of ``axes[k]``, each of shape
-    ``(K_k, len(axes[k]))``; see :func:`grid_tape` and :func:`bounds_of`.
+    ``(K_k, len(axes[k]))``; see :func:`grid_tape` and :func:`bounds_of`. A one-off grid of
+    tens of thousands of boxes is best bounded with ``backend="numpy"``: compiling a long tape
+    takes seconds, evaluating it with numpy a fraction of one.
     """
-    return bounds_of(grid_tape(expr, axes, what), boxes)
+    return bounds_of(grid_tape(expr, axes, what, backend), boxes)
 
 
 def bounds_of(tape: GridTape, boxes: Sequence[Pair]) -> GridBounds:
@@ -112,7 +116,7 @@ def grid_inputs(boxes: Sequence[Pair]) -> list[Pair]:
 
 
 @lru_cache(maxsize=64)
-def _grid_function(serialized: str, what: str) -> IntervalFunction:
+def _grid_function(serialized: str, what: str, backend: str) -> IntervalFunction:
     """The IntervalFunction of a serialised tape, read (and compiled) once per process: an
     abstraction bounds the same expressions slab after slab."""
-    return IntervalFunction(ca.Function.deserialize(serialized), what)
+    return IntervalFunction(ca.Function.deserialize(serialized), what, backend)

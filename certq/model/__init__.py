@@ -4,7 +4,7 @@ Uses: certq.inclusion (a model's tapes must be boundable, and it bounds its own 
 reward tapes).
 """
 
-from certq.model.catalog import list_models, load_model
+from certq.model.catalog import ModelSource, find_model, list_models, load_model
 from certq.model.model import Model
 
-__all__ = ["Model", "list_models", "load_model"]
+__all__ = ["Model", "ModelSource", "find_model", "list_models", "load_model"]

@@ -17,9 +17,12 @@ import importlib
 import importlib.util
 import os
 import sys
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from types import ModuleType
+
+import numpy as np
 
 from certq.model.model import Model
 
@@ -61,14 +64,76 @@ def load_model(name_or_path: str | os.PathLike, **options: object) -> Model:
         Exceptions raised by the model's own code propagate unchanged, with a note naming
         the model.
     """
+    return find_model(name_or_path).build(**options)
+
+
+def find_model(name_or_path: str | os.PathLike) -> ModelSource:
+    """The module of a bundled name or of a Python file (found as :func:`load_model` finds
+    it), not built yet: its :attr:`ModelSource.defaults` can be read first."""
     if isinstance(name_or_path, os.PathLike) or _looks_like_path(name_or_path):
         path = Path(name_or_path).expanduser()
-        module = _load_file(path)
-        where = str(path)
-    else:
-        module = _load_bundled(name_or_path)
-        where = f"the bundled model {module.__name__.rsplit('.', 1)[-1]!r}"
-    return _model_of(module, where, options)
+        return ModelSource(_load_file(path), str(path))
+    module = _load_bundled(name_or_path)
+    return ModelSource(module, f"the bundled model {module.__name__.rsplit('.', 1)[-1]!r}")
+
+
+SETTINGS = ("cells", "input_values", "objective", "gamma")
+"""The ``certify`` keywords a model's ``DEFAULTS`` may set, beside ``"options"``."""
+
+
+@dataclass(frozen=True)
+class ModelSource:
+    """A model's module: what it builds, and the settings it recommends for certifying it.
+
+    A module may define ``DEFAULTS``, a dict with ``"options"`` (keywords of its ``build``)
+    and any of :data:`SETTINGS`: what ``certq certify NAME`` uses where neither the command
+    line nor a config file says otherwise, chosen so that the defaults certify something in
+    seconds (``certq models`` shows them). A module without it gets certq's general defaults.
+    """
+
+    module: ModuleType
+    where: str
+
+    def build(self, **options: object) -> Model:
+        """The model built with ``options`` (see :func:`load_model` for the errors)."""
+        return _model_of(self.module, self.where, options)
+
+    @property
+    def defaults(self) -> dict:
+        """``DEFAULTS`` checked, as plain lists and numbers (JSON as it stands); {} if none."""
+        raw = getattr(self.module, "DEFAULTS", {})
+        if not isinstance(raw, dict):
+            raise TypeError(f"{self.where}: DEFAULTS must be a dict, got {type(raw).__name__}")
+        unknown = set(raw) - {"options", *SETTINGS}
+        if unknown:
+            raise ValueError(f"{self.where}: DEFAULTS has unknown keys {sorted(unknown)}; it "
+                             f"may hold 'options' and {', '.join(SETTINGS)}")
+        options = raw.get("options", {})
+        if not isinstance(options, dict) or not all(isinstance(k, str) for k in options):
+            raise TypeError(f"{self.where}: DEFAULTS['options'] must be a dict of build() "
+                            f"keywords")
+        return {key: _plain(value) for key, value in raw.items()}
+
+    @property
+    def options(self) -> dict:
+        """The recommended keywords of ``build``."""
+        return self.defaults.get("options", {})
+
+    @property
+    def settings(self) -> dict:
+        """The recommended keywords of ``certq.certify``."""
+        return {k: v for k, v in self.defaults.items() if k != "options"}
+
+
+def _plain(value: object) -> object:
+    """numpy arrays and scalars as lists and Python numbers, inside dicts and lists too."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, (np.ndarray, np.generic)):
+        return value.tolist()
+    return value
 
 
 def _looks_like_path(text: object) -> bool:

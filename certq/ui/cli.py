@@ -11,7 +11,6 @@ the wrong model. Progress: a bar per phase on a terminal, a line per phase other
 from __future__ import annotations
 
 import argparse
-import ast
 import json
 import os
 import sys
@@ -19,17 +18,19 @@ from contextlib import nullcontext
 from pathlib import Path
 from typing import Sequence
 
-from certq._checks import check_choice
 from certq._version import VERSION
 from certq.abstraction import METHODS
 from certq.certificate import DEFAULT_CELLS, default_cells
+from certq.model import ModelSource, find_model
 from certq.solution import KINDS
-from certq.solvers import SOLVERS, SOUND_SOLVERS
+from certq.solvers import OBJECTIVES, SOLVERS, SOUND_SOLVERS
 from certq.ui.checks import (UserError, check_option_types, check_start, out_file, out_folder,
                              remove_created)
 from certq.ui.folder import ABSTRACTION_FILE, RUN_FILE, read_run, reload, save_abstraction
 from certq.ui.outcome import certified_steps, outcome
 from certq.ui.phases import Phases
+from certq.ui.spec import (asked, describe_defaults, grid_args, quick_grid, resolved,
+                           with_defaults)
 
 __all__ = ["RUN_FILE", "UserError", "build_parser", "main"]
 
@@ -39,96 +40,10 @@ class _Parser(argparse.ArgumentParser):
         raise UserError(f"{message} (see '{self.prog} --help')")
 
 
-def _parse_options(pairs: Sequence[str]) -> dict:
-    """``key=value`` model options; values are Python literals where they parse as one."""
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key.isidentifier():
-            raise UserError(f"--set expects key=value, got {pair!r}")
-        try:
-            out[key] = ast.literal_eval(value)
-        except (ValueError, SyntaxError):
-            out[key] = value
-    return out
-
-
-def _parse_values(text: str) -> list[list[float]]:
-    """Input values as 'a,b;c,d' (points separated by ';', coordinates by ',')."""
-    try:
-        return [[float(c) for c in point.split(",")] for point in text.split(";") if point.strip()]
-    except ValueError:
-        raise UserError(f"--input-values expects numbers like '-1;0;1' or '0,1;1,0', "
-                        f"got {text!r}") from None
-
-
-def _config(path: str | None) -> dict:
-    if path is None:
-        return {}
-    import tomllib
-
-    try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise UserError(f"config file not found: {path}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise UserError(f"config file {path} is not valid TOML: {err}") from None
-
-
-def _run_spec(args: argparse.Namespace) -> dict:
-    """Merge the config file and the flags (flags win) into the recorded run."""
-    conf = _config(args.config)
-    spec = {
-        "model": args.model if args.model is not None else conf.get("model"),
-        "options": {**conf.get("options", {}), **_parse_options(args.set)},
-        "cells": args.cells or conf.get("cells"),
-        "eta": args.eta or conf.get("eta"),
-        "inputs": args.inputs or conf.get("inputs"),
-        "mu": args.mu or conf.get("mu"),
-        "input_values": _parse_values(args.input_values) if args.input_values
-        else conf.get("input_values"),
-        "gamma": args.gamma if args.gamma is not None else conf.get("gamma", 0.99),
-        "method": args.method or conf.get("method", "jacobian"),
-        "solver": args.solver or conf.get("solver", "vi"),
-        "horizon": args.horizon if args.horizon is not None else conf.get("horizon"),
-    }
-    if spec["model"] is None:
-        raise UserError("name a model (a bundled name or a path to a model file)")
-    check_choice(spec["method"], "method", METHODS)  # a config file's method: named as written
-    if Path(spec["model"]).is_file():  # recorded absolute: simulate/export may run elsewhere
-        spec["model"] = str(Path(spec["model"]).resolve())
-    unknown = set(conf) - set(spec)
-    if unknown:
-        raise UserError(f"unknown keys in the config file: {', '.join(sorted(unknown))}")
-    return spec
-
-
-# The run file's keys (kept as they are, for the files already written) and the keywords of
-# abstract() and certify() they feed: the file's eta and mu are cell widths.
-_GRID_KEYWORDS = {"cells": "cells", "eta": "widths", "inputs": "inputs", "mu": "input_widths",
-                  "input_values": "input_values"}
-
-
-def _grid_args(spec: dict) -> dict:
-    return {word: spec[key] for key, word in _GRID_KEYWORDS.items() if spec[key] is not None}
-
-
-def _resolved(spec: dict, cert) -> dict:
-    """The run with the grid and inputs certify actually used (its defaults filled in), and the
-    solver that ran (``Solution.solver``) beside the one asked for."""
-    abst, inputs = cert.abstraction, cert.abstraction.inputs
-    return {**spec, "cells": list(abst.grid.shape), "eta": None, "mu": None,
-            "inputs": None if inputs.is_finite_set else list(inputs.grid.shape),
-            "input_values": inputs.centres.tolist() if inputs.is_finite_set else None,
-            "solver": cert.solution.solver, "solver_asked": spec["solver"]}
-
-
-def _load(spec: dict):
-    from certq.model import load_model
-
+def _load(spec: dict, source: ModelSource | None = None):
+    """The model of a run spec (from ``source`` when it is found already)."""
     check_option_types(spec["model"], spec["options"])
-    return load_model(spec["model"], **spec["options"])
+    return (source or find_model(spec["model"])).build(**spec["options"])
 
 
 def _phases(quiet: bool) -> Phases | None:
@@ -142,27 +57,34 @@ def _phase(phases: Phases | None, label: str):
 def cmd_certify(args: argparse.Namespace) -> int:
     from certq.certificate import certify
 
-    spec = _run_spec(args)
+    spec = asked(args)
     created = out_folder(Path(args.out)) if args.out else []  # before the model is built
     try:
-        model = _load(spec)
+        source = find_model(spec["model"])
+        spec = with_defaults(spec, source, args.quick)
+        model = _load(spec, source)
+        if args.quick:
+            spec = quick_grid(spec, default_cells(model.n))
         out = Path(args.out or Path("certificates") / model.name)
         if not args.out:
             created = out_folder(out)
         phases = _phases(args.quiet)
         cert = certify(model, gamma=spec["gamma"], enclosure=spec["method"],
                        solver=spec["solver"], horizon=spec["horizon"], progress=phases,
-                       **_grid_args(spec))
+                       objective=spec["objective"], **grid_args(spec))
         with _phase(phases, "figures"):
             cert.save(out)
         with _phase(phases, "save abstraction"):
             save_abstraction(cert.abstraction, out / ABSTRACTION_FILE)
-            (out / RUN_FILE).write_text(json.dumps(_resolved(spec, cert), indent=2))
+            (out / RUN_FILE).write_text(json.dumps(resolved(spec, cert), indent=2))
     except BaseException:
         remove_created(created)
         raise
     if not args.quiet:
         print(cert.summary())
+        if args.quick:
+            print(f"\n--quick: {' x '.join(map(str, spec['cells']))} cells, half the grid per "
+                  f"dimension; run without --quick for the full grid, which certifies more.")
         print(f"\nCertificate written to {out}/")
     return 0
 
@@ -173,7 +95,7 @@ def _reload(folder: Path, spec: dict, model, phases: Phases | None):
     from certq.abstraction import abstract
 
     def rebuild(model, spec):
-        return abstract(model, enclosure=spec["method"], **_grid_args(spec))
+        return abstract(model, enclosure=spec["method"], **grid_args(spec))
 
     saved = (folder / ABSTRACTION_FILE).is_file()
     with _phase(phases, "load" if saved else f"abstract (no {ABSTRACTION_FILE}: rebuilt)"):
@@ -242,6 +164,7 @@ def cmd_models(args: argparse.Namespace) -> int:
 
     for name, description in list_models():
         print(f"{name:24s} {description}")
+        print(f"{'':24s} defaults: {describe_defaults(find_model(name).defaults)}")
     return 0
 
 
@@ -263,7 +186,8 @@ def _cells_help() -> str:
 def _certify_parser(sub) -> None:
     c = sub.add_parser("certify", help="abstract, solve and certify a model")
     c.add_argument("model", nargs="?", help="bundled model name (certq models) or the path of "
-                   "a model file")
+                   "a model file; what it does not set is taken from the model's DEFAULTS "
+                   "(certq models shows them), then from certq's")
     c.add_argument("--cells", type=int, nargs="+", metavar="N", help=_cells_help())
     c.add_argument("--eta", type=float, nargs="+", metavar="W",
                    help="largest cell widths instead of --cells (one value: every dimension)")
@@ -281,6 +205,13 @@ def _certify_parser(sub) -> None:
     c.add_argument("--solver", choices=SOUND_SOLVERS, help=_solver_help())
     c.add_argument("--horizon", type=int, help="finite horizon N for the a-priori bounds "
                    "(default: none, the bounds of the fixed points)")
+    c.add_argument("--objective", choices=OBJECTIVES,
+                   help="reach: the tables of the model's reward and the goal (the default when "
+                        "the model has a goal); safety: the cells kept in the state box and out "
+                        "of the avoid boxes forever (the model's default may say safety)")
+    c.add_argument("--quick", action="store_true",
+                   help="half the cells per dimension of the grid the run would use: a first "
+                        "look in a fraction of the time, certifying less")
     c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="option of the model's build(), repeatable; a Python literal (1.5, "
                         "True, [1, 2]) or else a string")

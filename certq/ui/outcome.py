@@ -30,7 +30,11 @@ def outcome(traj: Trajectory, model: Model, objective: str | None,
     says of its start cell."""
     k = len(traj.inputs)
     if traj.reached_goal:
-        return f"reached the goal in {traj.steps_to_goal} steps"
+        n, per = traj.steps_to_goal, model.steps_per_transition
+        if per == 1:
+            return f"reached the goal in {n} steps"
+        return (f"reached the goal in {n} transitions ({n * per} steps of the model's map, "
+                f"each input held for {per})")
     if traj.entered_avoid:
         text = f"entered an avoid box at step {k}"
     elif traj.left_box:
