@@ -2,19 +2,20 @@
 
 from certq import backends  # noqa: F401  (registers the optional backends by name)
 from certq._version import VERSION
-from certq.abstraction import BASELINE_METHODS, GOAL, METHODS, OUTSIDE, Abstraction, abstract
+from certq.abstraction import (BASELINE_METHODS, GOAL, METHODS, OUTSIDE, Abstraction, abstract,
+                               label_cells)
 from certq.certificate import (Certificate, Discretization, certify, eps_apriori, eps_corrected,
                                lipschitz_constants, paper_bound, reach_steps, region_steps,
                                select_discretization)
-from certq.model import Model, find_model, list_models, load_model
+from certq.model import Automaton, Model, find_model, list_models, load_model
 from certq.solution import Solution, simulate
-from certq.solvers import learn, learn_uniform, solve
+from certq.solvers import learn, learn_uniform, product_game, solve
 
 __all__ = [
-    "BASELINE_METHODS", "GOAL", "METHODS", "OUTSIDE", "Abstraction", "Certificate",
+    "BASELINE_METHODS", "GOAL", "METHODS", "OUTSIDE", "Abstraction", "Automaton", "Certificate",
     "Discretization", "Model", "Solution", "abstract", "certify", "eps_apriori",
-    "eps_corrected", "find_model", "learn", "learn_uniform", "lipschitz_constants", "list_models",
-    "load_model", "paper_bound", "reach_steps", "region_steps", "select_discretization",
-    "simulate", "solve",
+    "eps_corrected", "find_model", "label_cells", "learn", "learn_uniform",
+    "lipschitz_constants", "list_models", "load_model", "paper_bound", "product_game",
+    "reach_steps", "region_steps", "select_discretization", "simulate", "solve",
 ]
 __version__ = VERSION

@@ -4,7 +4,8 @@ contain every real transition, and the reward bounds.
 Modules: ``grid`` (cells and input cells), ``relation`` (:class:`Abstraction`, the data, and
 the CSR helpers), ``enclosures`` (the sound methods and the reward bounds), ``slab`` (the cells
 of one build step), ``successors`` (boxes to cell ids), ``baseline`` (the unsound "centre"
-model) and ``build`` (:func:`abstract` and the :class:`Builder` both backends run).
+model), ``build`` (:func:`abstract` and the :class:`Builder` both backends run) and
+``labels`` (labelled regions decided on cells).
 
 Uses: certq.inclusion (bounds over the grid), certq.model, certq.native (the successor
 search).
@@ -14,7 +15,9 @@ from certq.abstraction.baseline import BASELINE_METHODS
 from certq.abstraction.build import Builder, abstract
 from certq.abstraction.enclosures import METHODS
 from certq.abstraction.grid import GOAL, OUTSIDE, Grid, InputSet
+from certq.abstraction.labels import CellLabels, label_cells
 from certq.abstraction.relation import Abstraction, Piece, concat_ranges, index_type
 
-__all__ = ["BASELINE_METHODS", "GOAL", "METHODS", "OUTSIDE", "Abstraction", "Builder", "Grid",
-           "InputSet", "Piece", "abstract", "concat_ranges", "index_type"]
+__all__ = ["BASELINE_METHODS", "GOAL", "METHODS", "OUTSIDE", "Abstraction", "Builder",
+           "CellLabels", "Grid", "InputSet", "Piece", "abstract", "concat_ranges", "index_type",
+           "label_cells"]

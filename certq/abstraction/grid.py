@@ -10,7 +10,7 @@ that meet a successor box, which is all that the cell lookup can return.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -136,6 +136,19 @@ class Grid:
         if s.ndim == 0:
             return lo[0], hi[0]
         return lo, hi
+
+    def cells_where(self, box: Sequence[np.ndarray], test: Callable, exact: bool = False
+                    ) -> np.ndarray:
+        """Per cell, (size,) bool: ``test(lo, hi, box)`` (:func:`box_meets`, :func:`box_inside`)
+        of its closed box, decided axis by axis, as both tests are; on the float cell, or with
+        ``exact`` on the box that holds the exact cell too (:meth:`exact_axis_boxes`)."""
+        out = np.ones(self.shape, bool)
+        for k in range(self.dim):
+            lo, hi = self.exact_axis_boxes(k) if exact else self.axis_boxes(k)
+            shape = [1] * self.dim
+            shape[k] = self.shape[k]
+            out &= test(lo, hi, (box[0][k:k + 1], box[1][k:k + 1])).reshape(shape)
+        return out.reshape(-1)
 
     def index_range(self, blo: np.ndarray, bhi: np.ndarray,
                     k: int) -> tuple[np.ndarray, np.ndarray]:

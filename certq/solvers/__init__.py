@@ -1,5 +1,6 @@
 """Stage 6, the solvers: the two tables of an abstraction by value iteration, by the
-time-to-goal games or the safety games, or learned by interval Q-learning.
+time-to-goal games or the safety games, or learned by interval Q-learning; and the games of
+tasks given by automata, on the product.
 
 Uses: certq.solution (the Solution they fill, the Bellman operators), certq.abstraction,
 certq.native (the compiled sweeps and learning steps).
@@ -8,9 +9,10 @@ certq.native (the compiled sweeps and learning steps).
 from certq.solvers.games import Reverse, game_cost, policy_steps, steps_value, worst_case
 from certq.solvers.learning import kernel_available, learn, learn_uniform
 from certq.solvers.names import LEARNERS, OBJECTIVES, SOLVERS, SOUND_SOLVERS
+from certq.solvers.product import ProductSteps, product_game
 from certq.solvers.safety import failure_value
 from certq.solvers.value_iteration import solve
 
-__all__ = ["LEARNERS", "OBJECTIVES", "SOLVERS", "SOUND_SOLVERS", "Reverse", "failure_value",
-           "game_cost", "kernel_available", "learn", "learn_uniform", "policy_steps", "solve",
-           "steps_value", "worst_case"]
+__all__ = ["LEARNERS", "OBJECTIVES", "SOLVERS", "SOUND_SOLVERS", "ProductSteps", "Reverse",
+           "failure_value", "game_cost", "kernel_available", "learn", "learn_uniform",
+           "policy_steps", "product_game", "solve", "steps_value", "worst_case"]

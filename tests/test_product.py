@@ -1,0 +1,299 @@
+"""Co-safe tasks: automata over labelled regions, cell labels, and the product games, against
+brute force written here and against the true map in closed loop."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import certq
+from certq import native
+from certq.abstraction import Abstraction
+from certq.abstraction.labels import CellLabels, label_cells, valuation_of
+from certq.model.automaton import Automaton
+from certq.solvers.product import (Parts, compiled_policy, compiled_search, product_game,
+                                   product_policy, search)
+
+THREE = [[-1.0], [0.0], [1.0]]
+
+
+# ------------------------------------------------------------------ automata
+def test_sequence_counts_targets_in_order_and_fails_on_avoid() -> None:
+    a = Automaton.sequence(["A", "B"], avoid=["C"])
+    assert a.labels == ("A", "B", "C") and a.states == ("0", "1", "2", "failed")
+    bit = {name: 1 << j for j, name in enumerate(a.labels)}
+    assert a.step(0, bit["B"]) == 0 and a.step(0, bit["A"]) == 1
+    assert a.step(1, bit["A"]) == 1 and a.step(1, bit["A"] | bit["B"]) == 2
+    assert a.step(1, bit["B"] | bit["C"]) == 3 and a.step(2, bit["C"]) == 2
+    assert list(a.accepting) == [False, False, True, False]
+
+
+def test_a_target_may_repeat_and_reach_any_takes_either() -> None:
+    a = Automaton.sequence(["A", "B", "A"])
+    assert a.labels == ("A", "B") and len(a.states) == 5
+    assert [int(a.step(q, 1)) for q in range(4)] == [1, 1, 3, 3]
+    r = Automaton.reach_any(["A", "B"], avoid=["C"])
+    assert [int(r.step(0, v)) for v in range(8)] == [0, 1, 1, 1, 2, 2, 2, 2]
+
+
+def test_guards_parse_with_precedence() -> None:
+    a = Automaton(["p", "q"], "p", ["q"],
+                  [("p", "A | B & !C", "q"), ("p", "!(A | B & !C)", "p"), ("q", "true", "q")],
+                  labels=["A", "B", "C"])
+    for v in range(8):
+        A, B, C = (bool(v >> j & 1) for j in range(3))
+        assert a.step(0, v) == (1 if A or (B and not C) else 0)
+
+
+@pytest.mark.parametrize("rows, pattern", [
+    ({("p", "A"): "q", ("p", "A | B"): "p", ("q", "true"): "q"}, "not deterministic"),
+    ({("p", "A"): "q", ("q", "true"): "q"}, "not complete: from 'p'"),
+    ({("p", "A &"): "p", ("q", "true"): "q"}, "ends too early"),
+    ({("p", "(A"): "p", ("q", "true"): "q"}, "ends too early"),
+    ({("p", "A ) "): "p", ("q", "true"): "q"}, "unexpected"),
+    ({("p", "A + B"): "p", ("q", "true"): "q"}, "unexpected '\\+'"),
+    ({("r", "true"): "p", ("q", "true"): "q"}, "'r' is not a state"),
+])
+def test_bad_automata_are_refused_with_the_reason(rows: dict, pattern: str) -> None:
+    with pytest.raises(ValueError, match=pattern):
+        Automaton(["p", "q"], "p", ["q"], rows)
+
+
+def test_bad_names_are_refused() -> None:
+    with pytest.raises(TypeError, match="states must be a sequence"):
+        Automaton("pq", "p", [], {})
+    with pytest.raises(ValueError, match="distinct"):
+        Automaton(["p", "p"], "p", [], {})
+    with pytest.raises(ValueError, match="not in labels"):
+        Automaton(["p"], "p", [], {("p", "A | !A"): "p"}, labels=["B"])
+    with pytest.raises(ValueError, match="both a target and avoided"):
+        Automaton.sequence(["A"], avoid=["A"])
+
+
+# ------------------------------------------------------------------ cell labels
+def _grid(shape=(12, 9)):
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    model = certq.Model(x, u, 0.5 * x + 0.1 * u, ([0.0, -1.0], [1.2, 0.8]), ([-1], [1]),
+                        reward=0.0, name="plane")
+    return certq.abstract(model, shape, input_values=THREE).grid
+
+
+REGIONS = {"A": ([0.3, -0.4], [0.7, 0.2]),
+           "B": [([0.0, -1.0], [0.1, 0.8]), ([0.65, 0.0], [1.2, 0.8])]}
+
+
+def test_the_true_valuation_of_a_point_is_one_its_cell_may_read() -> None:
+    grid = _grid()
+    labels = label_cells(grid, REGIONS)
+    ptr, values = labels.valuations()
+    rng = np.random.default_rng(3)
+    edges = [np.concatenate([e, np.nextafter(e, -np.inf), np.nextafter(e, np.inf)])
+             for e in grid.edges]
+    boxes = [REGIONS["A"], *REGIONS["B"]]
+    faces = [np.array([b[i][k] for b in boxes for i in (0, 1)]) for k in range(2)]
+    picks = [np.concatenate([rng.choice(np.concatenate([e, f, np.nextafter(f, -1),
+                                                        np.nextafter(f, 2)]), 4000),
+                             rng.uniform(e[0], e[-1], 4000)])
+             for e, f in zip(edges, faces)]
+    X = np.stack([rng.permutation(p) for p in picks], axis=1)
+    X = X[np.all((X >= grid.lo) & (X <= grid.hi), axis=1)]
+    cells, truth = grid.cell_of(X), valuation_of(REGIONS, labels.names, X)
+    for c, v in zip(cells, truth):
+        assert v in values[ptr[c]:ptr[c + 1]]
+
+
+def test_valuations_are_every_completion_of_the_undecided_labels() -> None:
+    rng = np.random.default_rng(0)
+    maybe = rng.random((50, 3)) < 0.6
+    surely = maybe & (rng.random((50, 3)) < 0.5)
+    ptr, values = CellLabels(("A", "B", "C"), surely, maybe).valuations()
+    for c in range(50):
+        want = sorted(sum(1 << j for j in range(3) if bits[j])
+                      for bits in itertools.product([False, True], repeat=3)
+                      if all(bits[j] == surely[c, j] for j in range(3)
+                             if surely[c, j] or not maybe[c, j]))
+        assert list(values[ptr[c]:ptr[c + 1]]) == want
+
+
+def test_bad_regions_are_refused() -> None:
+    grid = _grid()
+    with pytest.raises(ValueError, match="a box is \\(lo, hi\\) of 2 numbers"):
+        label_cells(grid, {"A": ([0.0], [1.0])})
+    with pytest.raises(ValueError, match="lo <= hi"):
+        label_cells(grid, {"A": ([0.5, 0.0], [0.4, 0.1])})
+    with pytest.raises(ValueError, match="no region is given for the labels \\['C'\\]"):
+        label_cells(grid, REGIONS, names=["A", "C"])
+
+
+# ------------------------------------------------------------------ product games
+@pytest.fixture(scope="module")
+def line_base() -> Abstraction:
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    model = certq.Model(x, u, 0.5 * x + 0.1 * u, ([0], [1]), ([-1], [1]), reward=0.0,
+                        name="line")
+    return certq.abstract(model, (120,), input_values=THREE)
+
+
+def _random_case(base: Abstraction, seed: int) -> tuple[Abstraction, Automaton, CellLabels]:
+    """A random relation (near successors, now and then a far one or OUTSIDE), random avoid
+    cells, random labels (sure, undecided, absent) and a random complete automaton."""
+    rng = np.random.default_rng(seed)
+    n, k = base.n_cells, base.n_inputs
+    avoid_meets = rng.random(n) < 0.05
+    avoid_inside = avoid_meets & (rng.random(n) < 0.5)
+    rows = []
+    for p in range(n * k):
+        c = p // k
+        if avoid_inside[c]:
+            rows.append(np.zeros(0, np.int64))
+            continue
+        near = c + rng.integers(-3, 4, rng.integers(1, 4))
+        near = np.where((near < 0) | (near >= n), n, near)
+        extra = [rng.integers(0, n)] if rng.random() < 0.05 else []
+        rows.append(np.unique(np.concatenate([near, extra])).astype(np.int64))
+    indptr = np.zeros(n * k + 1, np.int64)
+    np.cumsum([r.size for r in rows], out=indptr[1:])
+    abst = dataclasses.replace(base, indptr=indptr, indices=np.concatenate(rows).astype(np.int32),
+                               avoid_inside=avoid_inside, avoid_meets=avoid_meets)
+    n_labels, n_q = int(rng.integers(1, 3)), int(rng.integers(2, 5))
+    names = tuple("ABC"[:n_labels])
+    maybe = rng.random((n, n_labels)) < 0.3
+    surely = maybe & (rng.random((n, n_labels)) < 0.6)
+    states = [f"q{i}" for i in range(n_q)]
+    rows = [(states[q], " & ".join(("" if v >> j & 1 else "!") + names[j]
+                                    for j in range(n_labels)), states[rng.integers(n_q)])
+            for q in range(n_q) for v in range(1 << n_labels)]
+    accepting = [s for s in states[1:] if rng.random() < 0.5] or [states[-1]]
+    return abst, Automaton(states, "q0", accepting, rows, labels=names), \
+        CellLabels(names, surely, maybe)
+
+
+def _brute_force(abst: Abstraction, aut: Automaton, labels: CellLabels) -> tuple:
+    """Both games by iterating their definitions to a standstill, state by state."""
+    n, k, n_q = abst.n_cells, abst.n_inputs, len(aut.states)
+    ptr, values = labels.valuations()
+    reads = [[{int(aut.delta[q, v]) for v in values[ptr[s]:ptr[s + 1]]} for s in range(n)]
+             for q in range(n_q)]
+    succ = [abst.indices[abst.indptr[p]:abst.indptr[p + 1]] for p in range(n * k)]
+    out = []
+    for barred, worst in ((abst.avoid_meets, max), (abst.avoid_inside, min)):
+        steps = {(s, q): 0.0 if aut.accepting[q] and not barred[s] else math.inf
+                 for s in range(n) for q in range(n_q)}
+        while True:
+            new = dict(steps)
+            for s, q in steps:
+                if steps[s, q] == 0 or barred[s]:
+                    continue
+                best = math.inf
+                for a in range(k):
+                    nxt = succ[s * k + a]
+                    if not nxt.size:
+                        continue
+                    vals = [math.inf if t >= n else steps[t, r] for t in nxt
+                            for r in (reads[q][t] if t < n else [0])]
+                    best = min(best, 1 + worst(vals))
+                new[s, q] = best
+            if new == steps:
+                break
+            steps = new
+        out.append(np.array([[steps[s, q] for q in range(n_q)] for s in range(n)]))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_product_games_are_the_brute_force_fixed_points(line_base, seed) -> None:
+    abst, aut, labels = _random_case(line_base, seed)
+    low, high = _brute_force(abst, aut, labels)
+    got = product_game(abst, aut, labels)
+    assert np.array_equal(np.where(got.low < 0, np.inf, got.low), low)
+    assert np.array_equal(np.where(got.high < 0, np.inf, got.high), high)
+    won = got.low >= 0
+    assert np.all(got.high[won] >= 0) and np.all(got.high[won] <= got.low[won])
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_the_policy_wins_every_state_it_plays_in_fewer_steps(line_base, seed) -> None:
+    abst, aut, labels = _random_case(line_base, seed)
+    got = product_game(abst, aut, labels)
+    parts = Parts.of(abst, aut, labels)
+    n = abst.n_cells
+    for s, q in zip(*np.nonzero(got.low > 0)):
+        p = s * abst.n_inputs + got.policy[s, q]
+        for t in abst.indices[abst.indptr[p]:abst.indptr[p + 1]]:
+            assert t < n
+            for r in np.flatnonzero(parts.reads[q, t]):
+                assert 0 <= got.low[t, r] < got.low[s, q]
+    assert np.all((got.policy >= 0) == (got.low > 0))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_compiled_and_numpy_searches_agree_bit_for_bit(line_base, seed) -> None:
+    if not native.enabled():
+        pytest.skip("no C compiler")
+    abst, aut, labels = _random_case(line_base, seed)
+    lib = native.kernel("product_kernel.c")
+    parts, twin = Parts.of(abst, aut, labels, lib), Parts.of(abst, aut, labels)
+    for name in ("rev_ptr", "rev_pairs", "pending"):
+        a, b = getattr(parts, name), getattr(twin, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b), name
+    for pessimistic in (True, False):
+        steps = search(parts, pessimistic)
+        assert np.array_equal(compiled_search(lib, parts, pessimistic), steps)
+    assert np.array_equal(compiled_policy(lib, parts, steps), product_policy(parts, steps))
+    low = search(parts, True)
+    assert np.array_equal(compiled_policy(lib, parts, low), product_policy(parts, low))
+
+
+def test_a_model_with_a_goal_or_other_labels_is_refused(line_base) -> None:
+    abst, aut, labels = _random_case(line_base, 0)
+    with pytest.raises(ValueError, match="not the automaton's"):
+        product_game(abst, aut, CellLabels(("Z",), labels.surely[:, :1], labels.maybe[:, :1]))
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    goal = certq.abstract(certq.Model(x, u, 0.5 * x + u, ([0], [1]), ([-1], [1]),
+                                      goal=([0.4], [0.6])), (10,), input_values=THREE)
+    with pytest.raises(ValueError, match="replaces the model's goal"):
+        product_game(goal, aut, CellLabels(labels.names, labels.surely[:10],
+                                           labels.maybe[:10]))
+
+
+# ------------------------------------------------------------------ closed loop
+def test_true_runs_visit_the_targets_in_order_within_the_certified_steps() -> None:
+    """A planar double integrator with damping visits A, then B, never C, on the true map,
+    the automaton reading the true state's labels, from 3,000 starts in certified cells."""
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    f = ca.vertcat(x[0] + 0.2 * x[1], 0.8 * x[1] + 0.3 * u)
+    model = certq.Model(x, u, f, ([-2.0, -1.5], [2.0, 1.5]), ([-1.0], [1.0]), reward=0.0,
+                        name="glider")
+    abst = certq.abstract(model, (80, 60), input_values=[[-1.0], [-0.5], [0.0], [0.5], [1.0]])
+    regions = {"A": ([1.0, -1.5], [1.8, 1.5]), "B": ([-1.8, -1.5], [-1.0, 1.5]),
+               "C": ([-0.2, 0.8], [0.2, 1.5])}
+    aut = Automaton.sequence(["A", "B"], avoid=["C"])
+    labels = label_cells(abst.grid, regions, names=aut.labels)
+    game = product_game(abst, aut, labels)
+    worst, _ = game.from_start(aut, labels, np.arange(abst.n_cells))
+    certified = np.flatnonzero(np.isfinite(worst) & (worst > 0))
+    assert certified.size > 0.2 * abst.n_cells
+    rng = np.random.default_rng(5)
+    cells = rng.choice(certified, 3000)
+    lo, hi = abst.grid.cell_bounds(cells)
+    X = lo + rng.random(lo.shape) * (hi - lo)
+    q = aut.step(np.full(len(X), aut.initial), valuation_of(regions, aut.labels, X))
+    done = aut.accepting[q]
+    for t in range(int(worst[cells].max())):
+        live = ~done
+        s = abst.grid.cell_of(X[live])
+        assert np.all(s < abst.n_cells), "left the state box"
+        a = game.policy[s, q[live]]
+        assert np.all(a >= 0)
+        X[live] = model.step(X[live], abst.inputs.centres[a])
+        q[live] = aut.step(q[live], valuation_of(regions, aut.labels, X[live]))
+        assert not np.any(q == aut.states.index("failed"))
+        done = aut.accepting[q]
+        late = ~done & (t + 1 >= worst[cells])
+        assert not late.any(), "a run took longer than certified"
+    assert done.all()
