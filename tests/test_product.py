@@ -16,8 +16,9 @@ from certq import native
 from certq.abstraction import Abstraction
 from certq.abstraction.labels import CellLabels, label_cells, valuation_of
 from certq.model.automaton import Automaton
+from certq.solution import controller_c_code, controller_function
 from certq.solvers.product import (Parts, compiled_policy, compiled_search, product_game,
-                                   product_policy, search)
+                                   product_policy, product_steps, search)
 
 THREE = [[-1.0], [0.0], [1.0]]
 
@@ -208,27 +209,27 @@ def _brute_force(abst: Abstraction, aut: Automaton, labels: CellLabels) -> tuple
 @pytest.mark.parametrize("seed", range(8))
 def test_product_games_are_the_brute_force_fixed_points(line_base, seed) -> None:
     abst, aut, labels = _random_case(line_base, seed)
-    low, high = _brute_force(abst, aut, labels)
-    got = product_game(abst, aut, labels)
-    assert np.array_equal(np.where(got.low < 0, np.inf, got.low), low)
-    assert np.array_equal(np.where(got.high < 0, np.inf, got.high), high)
-    won = got.low >= 0
-    assert np.all(got.high[won] >= 0) and np.all(got.high[won] <= got.low[won])
+    want_low, want_high = _brute_force(abst, aut, labels)
+    low, high, _ = product_steps(abst, aut, labels)
+    assert np.array_equal(np.where(low < 0, np.inf, low), want_low)
+    assert np.array_equal(np.where(high < 0, np.inf, high), want_high)
+    won = low >= 0
+    assert np.all(high[won] >= 0) and np.all(high[won] <= low[won])
 
 
 @pytest.mark.parametrize("seed", range(8))
 def test_the_policy_wins_every_state_it_plays_in_fewer_steps(line_base, seed) -> None:
     abst, aut, labels = _random_case(line_base, seed)
-    got = product_game(abst, aut, labels)
+    low, _, policy = product_steps(abst, aut, labels)
     parts = Parts.of(abst, aut, labels)
     n = abst.n_cells
-    for s, q in zip(*np.nonzero(got.low > 0)):
-        p = s * abst.n_inputs + got.policy[s, q]
+    for s, q in zip(*np.nonzero(low > 0)):
+        p = s * abst.n_inputs + policy[s, q]
         for t in abst.indices[abst.indptr[p]:abst.indptr[p + 1]]:
             assert t < n
             for r in np.flatnonzero(parts.reads[q, t]):
-                assert 0 <= got.low[t, r] < got.low[s, q]
-    assert np.all((got.policy >= 0) == (got.low > 0))
+                assert 0 <= low[t, r] < low[s, q]
+    assert np.all((policy >= 0) == (low > 0))
 
 
 @pytest.mark.parametrize("seed", range(8))
@@ -252,48 +253,80 @@ def test_compiled_and_numpy_searches_agree_bit_for_bit(line_base, seed) -> None:
 def test_a_model_with_a_goal_or_other_labels_is_refused(line_base) -> None:
     abst, aut, labels = _random_case(line_base, 0)
     with pytest.raises(ValueError, match="not the automaton's"):
-        product_game(abst, aut, CellLabels(("Z",), labels.surely[:, :1], labels.maybe[:, :1]))
+        product_steps(abst, aut, CellLabels(("Z",), labels.surely[:, :1], labels.maybe[:, :1]))
+    with pytest.raises(ValueError, match="no region is given for the labels"):
+        product_game(abst, aut, {"Z": ([0.0], [0.5])})
     x, u = ca.SX.sym("x"), ca.SX.sym("u")
     goal = certq.abstract(certq.Model(x, u, 0.5 * x + u, ([0], [1]), ([-1], [1]),
                                       goal=([0.4], [0.6])), (10,), input_values=THREE)
     with pytest.raises(ValueError, match="replaces the model's goal"):
-        product_game(goal, aut, CellLabels(labels.names, labels.surely[:10],
-                                           labels.maybe[:10]))
+        product_steps(goal, aut, CellLabels(labels.names, labels.surely[:10],
+                                            labels.maybe[:10]))
 
 
 # ------------------------------------------------------------------ closed loop
-def test_true_runs_visit_the_targets_in_order_within_the_certified_steps() -> None:
-    """A planar double integrator with damping visits A, then B, never C, on the true map,
-    the automaton reading the true state's labels, from 3,000 starts in certified cells."""
+REGIONS_2 = {"A": ([1.0, -1.5], [1.8, 1.5]), "B": ([-1.8, -1.5], [-1.0, 1.5]),
+             "C": ([-0.2, 0.8], [0.2, 1.5])}
+
+
+@pytest.fixture(scope="module")
+def glider():
+    """A planar double integrator with damping, to visit A, then B, never C."""
     x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
     f = ca.vertcat(x[0] + 0.2 * x[1], 0.8 * x[1] + 0.3 * u)
     model = certq.Model(x, u, f, ([-2.0, -1.5], [2.0, 1.5]), ([-1.0], [1.0]), reward=0.0,
                         name="glider")
     abst = certq.abstract(model, (80, 60), input_values=[[-1.0], [-0.5], [0.0], [0.5], [1.0]])
-    regions = {"A": ([1.0, -1.5], [1.8, 1.5]), "B": ([-1.8, -1.5], [-1.0, 1.5]),
-               "C": ([-0.2, 0.8], [0.2, 1.5])}
-    aut = Automaton.sequence(["A", "B"], avoid=["C"])
-    labels = label_cells(abst.grid, regions, names=aut.labels)
-    game = product_game(abst, aut, labels)
-    worst, _ = game.from_start(aut, labels, np.arange(abst.n_cells))
+    return model, product_game(abst, Automaton.sequence(["A", "B"], avoid=["C"]), REGIONS_2)
+
+
+def test_true_runs_visit_the_targets_in_order_within_the_certified_steps(glider) -> None:
+    """3,000 runs of the true map from certified cells, the controller reading the true
+    states' labels: each visits A, then B, never C, within its cell's certified steps."""
+    model, task = glider
+    abst, aut = task.abstraction, task.automaton
+    worst, _ = task.from_start(np.arange(abst.n_cells))
     certified = np.flatnonzero(np.isfinite(worst) & (worst > 0))
     assert certified.size > 0.2 * abst.n_cells
+    assert np.array_equal(task.winning, np.isfinite(worst))
     rng = np.random.default_rng(5)
     cells = rng.choice(certified, 3000)
     lo, hi = abst.grid.cell_bounds(cells)
     X = lo + rng.random(lo.shape) * (hi - lo)
-    q = aut.step(np.full(len(X), aut.initial), valuation_of(regions, aut.labels, X))
-    done = aut.accepting[q]
-    for t in range(int(worst[cells].max())):
-        live = ~done
-        s = abst.grid.cell_of(X[live])
-        assert np.all(s < abst.n_cells), "left the state box"
-        a = game.policy[s, q[live]]
-        assert np.all(a >= 0)
-        X[live] = model.step(X[live], abst.inputs.centres[a])
-        q[live] = aut.step(q[live], valuation_of(regions, aut.labels, X[live]))
-        assert not np.any(q == aut.states.index("failed"))
+    ctrl = task.controller()
+    q = np.full(len(X), aut.initial)
+    U, q = ctrl(X, q)
+    for t in range(int(worst[cells].max()) + 1):
         done = aut.accepting[q]
-        late = ~done & (t + 1 >= worst[cells])
-        assert not late.any(), "a run took longer than certified"
-    assert done.all()
+        assert not np.any(q == aut.states.index("failed"))
+        assert not np.any(~done & (t >= worst[cells])), "a run took longer than certified"
+        if done.all():
+            break
+        assert np.all(abst.grid.cell_of(X[~done]) >= 0) and not np.isnan(U[~done]).any()
+        X[~done] = model.step(X[~done], U[~done])
+        U[~done], q[~done] = ctrl(X[~done], q[~done])
+    assert aut.accepting[q].all()
+
+
+def test_the_exported_task_controller_is_the_controller(glider, tmp_path) -> None:
+    """On 10^5 (state, automaton state) pairs, cell edges and region faces among them, the
+    casadi.Function gives the same input and automaton state as the controller."""
+    _, task = glider
+    abst = task.abstraction
+    rng = np.random.default_rng(2)
+    faces = [np.array([b[i][k] for boxes in task.regions.values() for b in boxes
+                       for i in (0, 1)]) for k in range(2)]
+    special = [np.concatenate([e, f, np.nextafter(f, -9), np.nextafter(f, 9)])
+               for e, f in zip(abst.grid.edges, faces)]
+    N = 100_000
+    X = np.stack([np.where(rng.random(N) < 0.3, rng.choice(s, N), rng.uniform(-2.2, 2.2, N))
+                  for s in special], axis=1)
+    X[:50, 0] = np.nan
+    q = rng.integers(0, len(task.automaton.states), N)
+    U, q_next = task.controller()(X, q)
+    fn = controller_function(task.controller(), "glider_task")
+    got_u, got_q = (np.asarray(v) for v in fn.map(N)(X.T, q[None, :].astype(float)))
+    assert np.array_equal(got_q.ravel(), q_next.astype(float))
+    assert np.array_equal(got_u.ravel(), U.ravel(), equal_nan=True)
+    assert not np.isnan(U).all() and np.isnan(U).any()
+    assert (controller_c_code(task.controller(), tmp_path, "glider_task")).is_file()

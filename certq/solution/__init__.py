@@ -12,7 +12,9 @@ from certq.solution.controllers import CERTIFIED_TOLERANCE, KINDS, Controller, p
 from certq.solution.export import compile_check, controller_c_code, controller_function
 from certq.solution.simulation import BatchTrajectory, Trajectory, simulate
 from certq.solution.tables import Solution
+from certq.solution.tasks import TaskController, TaskSolution
 
 __all__ = ["CERTIFIED_TOLERANCE", "KINDS", "Backup", "BatchTrajectory", "Controller", "Solution",
-           "Strategy", "Sweep", "Trajectory", "c_relation", "compile_check", "controller_c_code",
-           "controller_function", "max_change", "policy", "simulate", "solve_kernel"]
+           "Strategy", "Sweep", "TaskController", "TaskSolution", "Trajectory", "c_relation",
+           "compile_check", "controller_c_code", "controller_function", "max_change", "policy",
+           "simulate", "solve_kernel"]

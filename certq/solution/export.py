@@ -5,6 +5,13 @@ CasADi's ``low`` on the same float edges as ``Grid.cell_of`` (the interval ``[e_
 the last one closed), the input of the cell is read from the policy table by a linear
 interpolant evaluated at integer knots (which returns the stored value exactly), and states
 outside the box give NaN.
+
+A task's controller (:class:`certq.solution.TaskController`) has memory, the automaton's
+state: its function is ``(x, q) -> (u, q_next)``, ``q`` the automaton state before reading
+``x`` (the automaton's initial state at the first step) and ``q_next`` the one after, to feed
+back. The labels of ``x`` are the same closed-box comparisons as ``valuation_of``; the
+automaton's table and the policy per (cell, automaton state) are read by integer-knot
+interpolants too.
 """
 
 from __future__ import annotations
@@ -20,26 +27,60 @@ import numpy as np
 
 
 def controller_function(controller, name: str = "certq_controller") -> ca.Function:
-    """A casadi.Function x (n,) -> u (m,) equal to the refined controller."""
+    """A casadi.Function equal to the refined controller: x (n,) -> u (m,), or for a task's
+    controller (x (n,), q) -> (u (m,), q_next)."""
     if not name.isidentifier():
         raise ValueError(f"name must be a C identifier, got {name!r}")
+    if hasattr(controller, "automaton"):
+        return _task_function(controller, name)
     abst = controller.abstraction
-    grid = abst.grid
+    x = ca.MX.sym("x", abst.grid.dim)
+    flat, inside = _cell(abst.grid, x)
     table = abst.inputs.centres[np.asarray(controller.policy)]  # (n_cells, m)
-    x = ca.MX.sym("x", grid.dim)
-    flat = ca.MX(0)
-    inside = ca.MX(1)
-    stride = 1
+    outputs = [ca.if_else(inside, _lookup(f"{name}_u{j}", table[:, j], flat), np.nan)
+               for j in range(table.shape[1])]
+    return ca.Function(name, [x], [ca.vertcat(*outputs)], ["x"], ["u"])
+
+
+def _cell(grid, x: ca.MX) -> tuple[ca.MX, ca.MX]:
+    """The flat id of x's cell as Grid.cell_of finds it, and whether x is in the box."""
+    flat, inside, stride = ca.MX(0), ca.MX(1), 1
     for k in reversed(range(grid.dim)):
         flat = flat + stride * ca.low(ca.DM(grid.edges[k]), x[k])
         inside = inside * (x[k] >= grid.lo[k]) * (x[k] <= grid.hi[k])
         stride *= grid.shape[k]
-    knots = [np.arange(grid.size, dtype=float)]
-    outputs = []
-    for j in range(table.shape[1]):
-        lookup = ca.interpolant(f"{name}_u{j}", "linear", knots, table[:, j].tolist())
-        outputs.append(ca.if_else(inside, lookup(flat), np.nan))
-    return ca.Function(name, [x], [ca.vertcat(*outputs)], ["x"], ["u"])
+    return flat, inside
+
+
+def _lookup(name: str, values: np.ndarray, at: ca.MX) -> ca.MX:
+    """values[at] for an integer-valued ``at``: a linear interpolant at its integer knots."""
+    knots = [np.arange(values.size, dtype=float)]
+    return ca.interpolant(name, "linear", knots, np.asarray(values, float).tolist())(at)
+
+
+def _task_function(controller, name: str) -> ca.Function:
+    """(x, q) -> (u, q_next) of a task's controller (module docstring)."""
+    solution, aut = controller.solution, controller.automaton
+    abst = solution.abstraction
+    x, q = ca.MX.sym("x", abst.grid.dim), ca.MX.sym("q")
+    valuation = ca.MX(0)
+    for j, label in enumerate(aut.labels):
+        outside_all = ca.MX(1)
+        for lo, hi in solution.regions[label]:
+            inside = ca.MX(1)
+            for k in range(abst.grid.dim):
+                inside = inside * (x[k] >= lo[k]) * (x[k] <= hi[k])
+            outside_all = outside_all * (1 - inside)
+        valuation = valuation + (1 << j) * (1 - outside_all)
+    q_next = _lookup(f"{name}_delta", aut.delta.reshape(-1), q * aut.delta.shape[1] + valuation)
+    flat, inside = _cell(abst.grid, x)
+    at = q_next * abst.n_cells + flat
+    policy = solution.policy.T.reshape(-1)  # (automaton state, cell) -> input id
+    valid = ca.logic_and(inside, _lookup(f"{name}_won", (policy >= 0).astype(float), at))
+    table = abst.inputs.centres[np.maximum(policy, 0)]
+    outputs = [ca.if_else(valid, _lookup(f"{name}_u{j}", table[:, j], at), np.nan)
+               for j in range(table.shape[1])]
+    return ca.Function(name, [x, q], [ca.vertcat(*outputs), q_next], ["x", "q"], ["u", "q_next"])
 
 
 def controller_c_code(controller, directory: str | os.PathLike,

@@ -13,6 +13,9 @@ transitions.
   Every state of cell ``s`` with the automaton in ``q`` then reaches acceptance within
   ``steps_low[s, q]`` transitions under :func:`product_policy`, whatever the true successor
   and its labels (they are among those the game ranges over).
+
+:func:`product_game` returns both in a :class:`certq.solution.tasks.TaskSolution`, whose
+controller runs the policy with the automaton as its memory.
 * ``steps_high`` (the optimistic game, nature with us): ``1 + min_a min`` over them: no
   controller reaches acceptance sooner from any state of the cell, and -1 (never) means no
   controller reaches it at all.
@@ -34,48 +37,27 @@ import numpy as np
 
 from certq import native
 from certq.abstraction import Abstraction
-from certq.abstraction.labels import CellLabels, label_cells
+from certq.abstraction.labels import CellLabels, label_cells, regions_of
 from certq.model.automaton import Automaton
-
-
-class ProductSteps(NamedTuple):
-    """Steps to acceptance per cell and automaton state (n_cells, n_states), -1 for never:
-    ``low`` the worst case under the product policy, ``high`` the best case of any
-    controller; ``policy`` the input id the pessimistic game plays (-1 where it loses)."""
-
-    low: np.ndarray
-    high: np.ndarray
-    policy: np.ndarray
-
-    def from_start(self, automaton: Automaton, labels: CellLabels,
-                   cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Worst and best steps from a start in each cell, the automaton in its initial state
-        reading the start's labels (any valuation the cell may read): (len(cells),) each."""
-        ptr, values = labels.valuations()
-        cells = np.asarray(cells, np.int64)
-        count = ptr[cells + 1] - ptr[cells]
-        owner = np.repeat(np.arange(cells.size), count)
-        entry = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
-        q = automaton.delta[automaton.initial, values[ptr[cells][owner] + entry]]
-        low = self.low[cells[owner], q].astype(float)
-        high = self.high[cells[owner], q].astype(float)
-        worst = np.full(cells.size, -np.inf)
-        np.maximum.at(worst, owner, np.where(low < 0, np.inf, low))
-        best = np.full(cells.size, np.inf)
-        np.minimum.at(best, owner, np.where(high < 0, np.inf, high))
-        return worst, best
+from certq.solution.tasks import TaskSolution
 
 
 def product_game(abst: Abstraction, automaton: Automaton,
-                 labels: CellLabels | Mapping[str, object]) -> ProductSteps:
-    """Both games on the product (module docstring). ``labels``: the cells' labels, or the
-    regions themselves (``{"A": box or [boxes], ...}``, labelled by :func:`label_cells` in the
-    automaton's label order)."""
-    if isinstance(labels, Mapping):
-        labels = label_cells(abst.grid, labels, names=automaton.labels)
+                 regions: Mapping[str, object]) -> TaskSolution:
+    """Both games on the product (module docstring), for the labels' ``regions``: ``{"A":
+    box or [boxes], ...}``, closed boxes, every label of the automaton among them."""
+    regions = regions_of(regions, abst.grid.dim)
+    labels = label_cells(abst.grid, regions, names=automaton.labels)
+    return TaskSolution(abst, automaton, regions, labels, *product_steps(abst, automaton, labels))
+
+
+def product_steps(abst: Abstraction, automaton: Automaton,
+                  labels: CellLabels) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``low``, ``high`` and ``policy`` of the product (:class:`TaskSolution`), from what the
+    cells know of the labels."""
     if tuple(labels.names) != tuple(automaton.labels):
         raise ValueError(f"the cell labels {list(labels.names)} are not the automaton's "
-                         f"{list(automaton.labels)} (label_cells(..., names=automaton.labels))")
+                         f"{list(automaton.labels)}")
     if labels.surely.shape[0] != abst.n_cells:
         raise ValueError(f"the cell labels are of {labels.surely.shape[0]} cells, the "
                          f"abstraction has {abst.n_cells}")
@@ -91,7 +73,7 @@ def product_game(abst: Abstraction, automaton: Automaton,
     else:
         low, high = (search(parts, p) for p in (True, False))
     policy = compiled_policy(lib, parts, low) if lib is not None else product_policy(parts, low)
-    return ProductSteps(low, high, policy)
+    return low, high, policy
 
 
 class Parts(NamedTuple):
