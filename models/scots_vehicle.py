@@ -48,14 +48,15 @@ DEFAULTS = {"cells": CELLS, "input_values": INPUT_VALUES}
 thick at it; a coarser grid closes the corridors)."""
 
 
-def _planar_box(rect: tuple[float, float, float, float]) -> tuple[list[float], list[float]]:
+def planar_box(rect: tuple[float, float, float, float]) -> tuple[list[float], list[float]]:
     """The box of a rectangle (x_lo, x_hi, y_lo, y_hi) of the plane, in any heading."""
     x_lo, x_hi, y_lo, y_hi = rect
     lo, hi = STATE_BOUNDS
     return [x_lo, y_lo, lo[2]], [x_hi, y_hi, hi[2]]
 
 
-def build(dt: float = 0.3, substeps: int = 10, disturbance: float = 0.0) -> Model:
+def build(dt: float = 0.3, substeps: int = 10, disturbance: float = 0.0,
+          goal: bool = True) -> Model:
     """The SCOTS vehicle.
 
     Args:
@@ -64,6 +65,8 @@ def build(dt: float = 0.3, substeps: int = 10, disturbance: float = 0.0) -> Mode
         disturbance: if positive, a bounded additive disturbance w on the three state
             derivatives, |w_i| <= disturbance, held over each sampling period (SCOTS's vehicle
             example has none; 0.05 is the disturbed variant of docs/results.md).
+        goal: False leaves the target out, for a task that names regions itself
+            (``certq.product_game``; ``TARGET`` and ``planar_box`` give its box).
     """
     if isinstance(disturbance, bool) or not isinstance(disturbance, (int, float)) \
             or not 0 <= disturbance < float("inf"):
@@ -81,8 +84,8 @@ def build(dt: float = 0.3, substeps: int = 10, disturbance: float = 0.0) -> Mode
         disturbed = dict(w=w, disturbance_bounds=([-disturbance] * 3, [disturbance] * 3),
                          disturbance_names=("w_x [m/s]", "w_y [m/s]", "w_heading [rad/s]"))
     return Model(x, u, rhs, state_bounds=STATE_BOUNDS, input_bounds=INPUT_BOUNDS,
-                 reward=-1.0, goal=_planar_box(TARGET),
-                 avoid=[_planar_box(h) for h in OBSTACLES],
+                 reward=-1.0, goal=planar_box(TARGET) if goal else None,
+                 avoid=[planar_box(h) for h in OBSTACLES],
                  dt=dt, substeps=substeps, name="scots_vehicle",
                  state_names=("x [m]", "y [m]", "heading [rad]"),
                  input_names=("speed [m/s]", "steering [rad]"), **disturbed)

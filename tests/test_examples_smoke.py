@@ -32,6 +32,7 @@ CASES = {
     "scots_vehicle_disturbed.py": (["--cells-scale", "0.3", "--disturbances", "0", "0.05",
                                     "--runs", "20"],
                                    ["scots_vehicle_disturbed.md", "scots_vehicle_disturbed.png"]),
+    "vehicle_two_targets.py": ([], ["vehicle_two_targets.png"]),
 }
 
 

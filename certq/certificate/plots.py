@@ -25,7 +25,7 @@ from matplotlib.patches import Rectangle  # noqa: E402
 
 from certq.abstraction import Abstraction  # noqa: E402
 from certq.model import Model  # noqa: E402
-from certq.solution import BatchTrajectory, Trajectory  # noqa: E402
+from certq.solution import BatchTrajectory, TaskSolution, Trajectory  # noqa: E402
 
 DPI = 120
 _UNREACHED = "#d9d9d9"
@@ -241,4 +241,41 @@ def plot_trajectories(model: Model, trajectories: Sequence[Trajectory] | BatchTr
         ax.legend(loc="best", fontsize=8, framealpha=0.8)
     _note(ax, note)
     _title(ax, title or f"{model.name}: closed-loop runs on the true model")
+    return _save(fig, path)
+
+
+REGION_COLOURS = ("#ff7f00", "#6a3d9a", "#1f78b4", "#b15928", "#e7298a")
+"""The labels' regions, apart from the goal's green and the avoid boxes' red."""
+
+
+def plot_task(solution: TaskSolution, path: str | os.PathLike, title: str,
+              runs: Sequence[np.ndarray] = ()) -> Path:
+    """A task in the plane of the first two states: the cells certified from the automaton's
+    initial state (for some value of the other states, in a 3-D model), the labels' regions
+    outlined and named, the avoid boxes, and ``runs`` (arrays (T, n) of states)."""
+    abst, model = solution.abstraction, solution.abstraction.model
+    fig, ax = plt.subplots(figsize=(7, 5.5))
+    won = solution.winning.reshape(abst.grid.shape)
+    plane = won.reshape(won.shape[:2] + (-1,)).any(axis=2).T
+    ax.imshow(np.where(plane, 1.0, np.nan), origin="lower", extent=_extent(abst), aspect="auto",
+              cmap=ListedColormap(["#c6dbef"]), interpolation="nearest")
+    others = ", ".join(state_labels(model)[2:])
+    ax.add_patch(Rectangle((0, 0), 0, 0, facecolor="#c6dbef", edgecolor="#737373",
+                           label="certified to complete the task"
+                           + (f" (for some {others})" if others else "")))
+    _frame(ax, model)
+    for k, (name, boxes) in enumerate(solution.regions.items()):
+        colour = REGION_COLOURS[k % len(REGION_COLOURS)]
+        for i, (lo, hi) in enumerate(boxes):
+            ax.add_patch(Rectangle((lo[0], lo[1]), hi[0] - lo[0], hi[1] - lo[1], fill=False,
+                                   edgecolor=colour, linewidth=2, hatch="//",
+                                   label=f"region {name}" if i == 0 else None))
+            ax.annotate(name, ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2), ha="center",
+                        va="center", fontsize=12, fontweight="bold", color=colour)
+    for i, states in enumerate(runs):
+        ax.plot(states[:, 0], states[:, 1], lw=1.4, color=f"C{i % 10}")
+        ax.plot(*states[0, :2], "ko", ms=5)
+        ax.plot(*states[-1, :2], "k*", ms=9)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, fontsize=8)
+    _title(ax, title)
     return _save(fig, path)
