@@ -30,7 +30,7 @@ from certq.model.model import Model
 def build(dt: float = 0.05, substeps: int = 4, gravity: float = 9.81, length: float = 1.0,
           mass: float = 1.0, damping: float = 0.1, max_torque: float = 2.0,
           max_speed: float = 8.0, goal_radius: float = 0.2,
-          steps_per_transition: int = 1) -> Model:
+          steps_per_transition: int = 1, goal: bool = True) -> Model:
     """The damped pendulum.
 
     Args:
@@ -44,6 +44,8 @@ def build(dt: float = 0.05, substeps: int = 4, gravity: float = 9.81, length: fl
             nothing is certified; 0.2 certifies about 65% of the state box.
         steps_per_transition: time steps per transition of the abstraction, see
             :class:`certq.Model`.
+        goal: False leaves the goal out, for a task that names its regions itself
+            (``certq.reach_stay``: reach rest and stay there).
     """
     x = ca.SX.sym("x", 2)
     u = ca.SX.sym("u")
@@ -53,7 +55,7 @@ def build(dt: float = 0.05, substeps: int = 4, gravity: float = 9.81, length: fl
                  state_bounds=([-math.pi, -max_speed], [math.pi, max_speed]),
                  input_bounds=([-max_torque], [max_torque]),
                  reward=-(theta ** 2 + 0.1 * omega ** 2 + 0.01 * u ** 2),
-                 goal=([-goal_radius, -goal_radius], [goal_radius, goal_radius]),
+                 goal=([-goal_radius, -goal_radius], [goal_radius, goal_radius]) if goal else None,
                  dt=dt, substeps=substeps, name="pendulum",
                  steps_per_transition=steps_per_transition,
                  state_names=("angle [rad]", "angular velocity [rad/s]"),

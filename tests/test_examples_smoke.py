@@ -33,6 +33,7 @@ CASES = {
                                     "--runs", "20"],
                                    ["scots_vehicle_disturbed.md", "scots_vehicle_disturbed.png"]),
     "vehicle_two_targets.py": ([], ["vehicle_two_targets.png"]),
+    "pendulum_reach_stay.py": ([], ["pendulum_reach_stay.png"]),
 }
 
 

@@ -18,7 +18,8 @@ from certq.abstraction.labels import CellLabels, label_cells, valuation_of
 from certq.model.automaton import Automaton
 from certq.solution import controller_c_code, controller_function
 from certq.solvers.product import (Parts, compiled_policy, compiled_search, product_game,
-                                   product_policy, product_steps, search)
+                                   product_policy, product_steps, reach_stay,
+                                   reach_stay_steps, search)
 
 THREE = [[-1.0], [0.0], [1.0]]
 
@@ -259,9 +260,92 @@ def test_a_model_with_a_goal_or_other_labels_is_refused(line_base) -> None:
     x, u = ca.SX.sym("x"), ca.SX.sym("u")
     goal = certq.abstract(certq.Model(x, u, 0.5 * x + u, ([0], [1]), ([-1], [1]),
                                       goal=([0.4], [0.6])), (10,), input_values=THREE)
-    with pytest.raises(ValueError, match="replaces the model's goal"):
+    with pytest.raises(ValueError, match="a task replaces the model.s goal"):
         product_steps(goal, aut, CellLabels(labels.names, labels.surely[:10],
                                             labels.maybe[:10]))
+
+
+# ------------------------------------------------------------------ reach and stay
+def _brute_reach_stay(abst: Abstraction, inside: np.ndarray, meets: np.ndarray) -> tuple:
+    """W (kept surely inside forever), H (may stay inside forever), and the steps to each, by
+    iterating the definitions to a standstill."""
+    n, k = abst.n_cells, abst.n_inputs
+    succ = [abst.indices[abst.indptr[p]:abst.indptr[p + 1]] for p in range(n * k)]
+    out = []
+    for keep, barred, every in ((inside & ~abst.avoid_meets, abst.avoid_meets, True),
+                                (meets & ~abst.avoid_inside, abst.avoid_inside, False)):
+        kept = keep.copy()
+        while True:
+            ok = [(all if every else any)(t < n and kept[t] for t in succ[s * k + a])
+                  and succ[s * k + a].size > 0 for s in range(n) for a in range(k)]
+            new = kept & np.array(ok).reshape(n, k).any(axis=1)
+            if np.array_equal(new, kept):
+                break
+            kept = new
+        steps = np.where(kept, 0.0, np.inf)
+        while True:
+            new = steps.copy()
+            for s in np.flatnonzero(~kept & ~barred):
+                vals = [[np.inf if t >= n else steps[t] for t in succ[s * k + a]]
+                        for a in range(k) if succ[s * k + a].size]
+                vals = [max(v) if every else min(v) for v in vals if v]
+                new[s] = 1 + min(vals) if vals else np.inf
+            if np.array_equal(new, steps):
+                break
+            steps = new
+        out += [kept, steps]
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_reach_stay_is_the_brute_force_fixed_points(line_base, seed) -> None:
+    abst, _, labels = _random_case(line_base, seed)
+    every_third = (np.arange(abst.n_cells) % 3 == 0)[:, None]  # a region with many cells
+    one = CellLabels(labels.names[:1], labels.surely[:, :1] | every_third,
+                     labels.maybe[:, :1] | every_third)
+    kept, low_want, hope, high_want = _brute_reach_stay(abst, one.surely[:, 0], one.maybe[:, 0])
+    low, high, policy = reach_stay_steps(abst, one)
+    assert np.array_equal(np.where(low[:, 0] < 0, np.inf, low[:, 0]), low_want)
+    assert np.array_equal(np.where(high[:, 0] < 0, np.inf, high[:, 0]), high_want)
+    assert np.array_equal(low[:, 0] == 0, kept) and np.array_equal(high[:, 0] == 0, hope)
+    for s in np.flatnonzero(low[:, 0] >= 0):  # the policy keeps W, and gets nearer to it
+        p = s * abst.n_inputs + policy[s, 0]
+        succ = abst.indices[abst.indptr[p]:abst.indptr[p + 1]]
+        assert np.all(succ < abst.n_cells)
+        nearer = (low[succ, 0] >= 0) & (low[succ, 0] < low[s, 0])
+        assert np.all(kept[succ]) if kept[s] else np.all(nearer)
+
+
+def test_a_true_pendulum_reaches_rest_and_stays_there() -> None:
+    """2,000 runs of the true map from cells certified to reach and stay: each is in the
+    invariant set within its certified steps and in the region for 300 steps more."""
+    model = certq.load_model("pendulum", goal=False)
+    abst = certq.abstract(model, (300, 300), input_values=THREE_TORQUES)
+    rest = ([-0.3, -1.0], [0.3, 1.0])
+    task = reach_stay(abst, rest)
+    worst, _ = task.from_start(np.arange(abst.n_cells))
+    won = np.flatnonzero(np.isfinite(worst) & (worst > 0))
+    assert won.size > 0.5 * abst.n_cells and np.any(worst == 0)
+    rng = np.random.default_rng(9)
+    cells = rng.choice(won, 2000)
+    lo, hi = abst.grid.cell_bounds(cells)
+    X = lo + rng.random(lo.shape) * (hi - lo)
+    ctrl, q = task.controller(), np.zeros(len(X), np.int64)
+    invariant = task.low[:, 0] == 0
+    entered = np.full(len(X), -1)
+    for t in range(int(worst[cells].max()) + 300):
+        in_w = invariant[abst.grid.cell_of(X)]
+        entered[(entered < 0) & in_w] = t
+        assert not np.any((entered < 0) & (t >= worst[cells])), "reached the set late"
+        settled = entered >= 0
+        assert np.all(np.all((X[settled] >= rest[0]) & (X[settled] <= rest[1]), axis=1))
+        U, q = ctrl(X, q)
+        assert not np.isnan(U).any()
+        X = model.step(X, U)
+    assert np.all(entered >= 0)
+
+
+THREE_TORQUES = [[-2.0], [0.0], [2.0]]
 
 
 # ------------------------------------------------------------------ closed loop

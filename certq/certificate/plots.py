@@ -246,6 +246,8 @@ def plot_trajectories(model: Model, trajectories: Sequence[Trajectory] | BatchTr
 
 REGION_COLOURS = ("#ff7f00", "#6a3d9a", "#1f78b4", "#b15928", "#e7298a")
 """The labels' regions, apart from the goal's green and the avoid boxes' red."""
+RUN_COLOURS = ("C0", "C9", "C7", "C8")
+"""The runs of a task's figure, apart from the regions' colours."""
 
 
 def plot_task(solution: TaskSolution, path: str | os.PathLike, title: str,
@@ -273,7 +275,7 @@ def plot_task(solution: TaskSolution, path: str | os.PathLike, title: str,
             ax.annotate(name, ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2), ha="center",
                         va="center", fontsize=12, fontweight="bold", color=colour)
     for i, states in enumerate(runs):
-        ax.plot(states[:, 0], states[:, 1], lw=1.4, color=f"C{i % 10}")
+        ax.plot(states[:, 0], states[:, 1], lw=1.4, color=RUN_COLOURS[i % len(RUN_COLOURS)])
         ax.plot(*states[0, :2], "ko", ms=5)
         ax.plot(*states[-1, :2], "k*", ms=9)
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, fontsize=8)

@@ -30,6 +30,7 @@ arrays.
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 from collections.abc import Mapping
 from typing import NamedTuple
 
@@ -51,6 +52,49 @@ def product_game(abst: Abstraction, automaton: Automaton,
     return TaskSolution(abst, automaton, regions, labels, *product_steps(abst, automaton, labels))
 
 
+def reach_stay(abst: Abstraction, region: object) -> TaskSolution:
+    """Reach ``region`` (a box or a list of boxes) and stay in it forever: "eventually always".
+
+    ``W``, the cells the safety game keeps surely inside the region and off the avoid boxes
+    forever, is a controlled-invariant subset of it; ``low`` is the worst case of reaching
+    ``W`` (0 on it), ``high`` the best case of reaching the cells the optimistic safety game may
+    keep in the region. The policy plays in ``W`` the first input whose successors all lie in
+    ``W``, elsewhere the reach game's input. The result's automaton has one state, accepting
+    and labelled ``"G"``: the task has no end, and the controller never stops.
+    """
+    regions = {"G": regions_of({"G": region}, _plain(abst).grid.dim)["G"]}
+    labels = label_cells(abst.grid, regions, names=["G"])
+    return TaskSolution(abst, _staying(labels.names), regions, labels,
+                        *reach_stay_steps(abst, labels))
+
+
+def _staying(names: tuple[str, ...]) -> Automaton:
+    """The one-state automaton of an endless task: always accepting, whatever it reads."""
+    return Automaton(["staying"], "staying", ["staying"], [("staying", "true", "staying")],
+                     labels=list(names))
+
+
+def reach_stay_steps(abst: Abstraction,
+                     labels: CellLabels) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``low``, ``high`` (n_cells, 1) and ``policy`` of :func:`reach_stay`, from what the cells
+    know of the one label."""
+    from certq.solvers.safety import games
+
+    inside, meets = labels.surely[:, 0], labels.maybe[:, 0]
+    none = np.zeros(abst.n_cells, bool)
+    kept = dataclasses.replace(_plain(abst), avoid_meets=abst.avoid_meets | ~inside,
+                               avoid_inside=abst.avoid_inside | ~meets, goal_inside=none,
+                               goal_meets=none)
+    winning, safe_pairs, _, hopeful, _, _ = games(kept)
+    lib = _kernel(abst)
+    parts = Parts.of(abst, _staying(labels.names), labels, lib)._replace(
+        start=(winning[:, None], hopeful[:, None]))
+    low, high, policy = _games(parts, lib)
+    safe = safe_pairs.reshape(abst.n_cells, abst.n_inputs)
+    policy[winning, 0] = np.argmax(safe[winning], axis=1)
+    return low, high, policy
+
+
 def product_steps(abst: Abstraction, automaton: Automaton,
                   labels: CellLabels) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``low``, ``high`` and ``policy`` of the product (:class:`TaskSolution`), from what the
@@ -61,19 +105,31 @@ def product_steps(abst: Abstraction, automaton: Automaton,
     if labels.surely.shape[0] != abst.n_cells:
         raise ValueError(f"the cell labels are of {labels.surely.shape[0]} cells, the "
                          f"abstraction has {abst.n_cells}")
-    if abst.model.goal is not None:
-        raise ValueError("a task given by an automaton replaces the model's goal: build the "
-                         "model without goal= and name the goal as a label")
-    lib = native.kernel("product_kernel.c")
-    if lib is not None and abst.n_pairs > np.iinfo(np.int32).max:
-        lib = None
-    parts = Parts.of(abst, automaton, labels, lib)
+    lib = _kernel(_plain(abst))
+    return _games(Parts.of(abst, automaton, labels, lib), lib)
+
+
+def _games(parts: Parts, lib: ctypes.CDLL | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Both searches and the policy: compiled with ``lib``, by the numpy twins without."""
     if lib is not None:
         low, high = (compiled_search(lib, parts, p) for p in (True, False))
-    else:
-        low, high = (search(parts, p) for p in (True, False))
-    policy = compiled_policy(lib, parts, low) if lib is not None else product_policy(parts, low)
-    return low, high, policy
+        return low, high, compiled_policy(lib, parts, low)
+    low, high = (search(parts, p) for p in (True, False))
+    return low, high, product_policy(parts, low)
+
+
+def _plain(abst: Abstraction) -> Abstraction:
+    """``abst``, refused if its model has a goal: a task names its own regions."""
+    if abst.model.goal is not None:
+        raise ValueError("a task replaces the model's goal: build the model without goal= and "
+                         "give the goal as a region")
+    return abst
+
+
+def _kernel(abst: Abstraction) -> ctypes.CDLL | None:
+    """``product_kernel.c``, or None without a compiler or for a relation too wide for it."""
+    lib = native.kernel("product_kernel.c")
+    return None if lib is None or abst.n_pairs > np.iinfo(np.int32).max else lib
 
 
 class Parts(NamedTuple):
