@@ -9,13 +9,14 @@ from certq.certificate import (Certificate, Discretization, certify, eps_apriori
                                select_discretization)
 from certq.model import Automaton, Model, find_model, list_models, load_model
 from certq.solution import Solution, simulate
-from certq.solvers import learn, learn_uniform, product_game, reach_stay, solve
+from certq.solvers import learn, learn_uniform, product_game, reach_stay, recurrence, solve
 
 __all__ = [
     "BASELINE_METHODS", "GOAL", "METHODS", "OUTSIDE", "Abstraction", "Automaton", "Certificate",
     "Discretization", "Model", "Solution", "abstract", "certify", "eps_apriori",
     "eps_corrected", "find_model", "label_cells", "learn", "learn_uniform",
     "lipschitz_constants", "list_models", "load_model", "paper_bound", "product_game",
-    "reach_stay", "reach_steps", "region_steps", "select_discretization", "simulate", "solve",
+    "reach_stay", "reach_steps", "recurrence", "region_steps", "select_discretization",
+    "simulate", "solve",
 ]
 __version__ = VERSION

@@ -20,6 +20,7 @@ from certq.solution import controller_c_code, controller_function
 from certq.solvers.product import (Parts, compiled_policy, compiled_search, product_game,
                                    product_policy, product_steps, reach_stay,
                                    reach_stay_steps, search)
+from certq.solvers.recurrence import recurrence, recurrence_steps
 
 THREE = [[-1.0], [0.0], [1.0]]
 
@@ -346,6 +347,105 @@ def test_a_true_pendulum_reaches_rest_and_stays_there() -> None:
 
 
 THREE_TORQUES = [[-2.0], [0.0], [2.0]]
+
+
+# ------------------------------------------------------------------ recurrence
+def _brute_recurrence(abst: Abstraction, aut: Automaton, labels: CellLabels) -> list:
+    """Both Buechi games by their nested fixed points, iterated state by state: per game the
+    steps to the next accepting visit (inf outside the winning states)."""
+    n, k, n_q = abst.n_cells, abst.n_inputs, len(aut.states)
+    ptr, values = labels.valuations()
+    reads = [[{int(aut.delta[q, v]) for v in values[ptr[s]:ptr[s + 1]]} for s in range(n)]
+             for q in range(n_q)]
+    succ = [abst.indices[abst.indptr[p]:abst.indptr[p + 1]] for p in range(n * k)]
+    out = []
+    for barred, every in ((abst.avoid_meets, True), (abst.avoid_inside, False)):
+        def product(s, q, a):
+            return [(t, r) if t < n else None for t in succ[s * k + a]
+                    for r in (reads[q][t] if t < n else [0])]
+
+        def pre(target, s, q):
+            if barred[s]:
+                return False
+            for a in range(k):
+                nxt = product(s, q, a)
+                if every and nxt and all(x is not None and target[x] for x in nxt):
+                    return True
+                if not every and any(x is not None and target[x] for x in nxt):
+                    return True
+            return False
+
+        alive = {(s, q): not barred[s] for s in range(n) for q in range(n_q)}
+        while True:
+            targets = {x for x in alive if aut.accepting[x[1]] and pre(alive, *x)}
+            steps = {x: 0 if x in targets else math.inf for x in alive}
+            while True:
+                new = dict(steps)
+                for (s, q) in steps:
+                    if steps[s, q] == 0 or barred[s]:
+                        continue
+                    options = []
+                    for a in range(k):
+                        nxt = product(s, q, a)
+                        if not nxt:
+                            continue
+                        vals = [math.inf if x is None else steps[x] for x in nxt]
+                        options.append(max(vals) if every else min(vals))
+                    new[s, q] = 1 + min(options) if options else math.inf
+                if new == steps:
+                    break
+                steps = new
+            won = {x: steps[x] < math.inf for x in steps}
+            if won == alive:
+                break
+            alive = won
+        out.append(np.array([[steps[s, q] for q in range(n_q)] for s in range(n)]))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_recurrence_is_the_brute_force_nested_fixed_point(line_base, seed) -> None:
+    abst, aut, labels = _random_case(line_base, seed)
+    want_low, want_high = _brute_recurrence(abst, aut, labels)
+    low, high, policy = recurrence_steps(abst, aut, labels)
+    assert np.array_equal(np.where(low < 0, np.inf, low), want_low)
+    assert np.array_equal(np.where(high < 0, np.inf, high), want_high)
+    parts = Parts.of(abst, aut, labels)
+    for s, q in zip(*np.nonzero(low >= 0)):  # the policy stays won, and nears a visit
+        p = s * abst.n_inputs + policy[s, q]
+        for t in abst.indices[abst.indptr[p]:abst.indptr[p + 1]]:
+            assert t < abst.n_cells
+            for r in np.flatnonzero(parts.reads[q, t]):
+                assert low[t, r] >= 0 and (low[s, q] == 0 or low[t, r] < low[s, q])
+
+
+def test_patrol_visits_its_targets_again_and_again(glider) -> None:
+    """1,000 true runs of the glider patrolling A and B from won cells: 'lap' comes back
+    within 1 + max(low) transitions, again and again, for 400 transitions."""
+    model, coarse = glider
+    task = recurrence(coarse.abstraction, Automaton.patrol(["A", "B"], avoid=["C"]), REGIONS_2)
+    abst, aut = task.abstraction, task.automaton
+    worst, _ = task.from_start(np.arange(abst.n_cells))
+    won = np.flatnonzero(np.isfinite(worst))
+    assert won.size > 0.2 * abst.n_cells and task.objective == "recurrence"
+    period = 1 + int(task.low.max())
+    rng = np.random.default_rng(4)
+    cells = rng.choice(won, 1000)
+    lo, hi = abst.grid.cell_bounds(cells)
+    X = lo + rng.random(lo.shape) * (hi - lo)
+    ctrl = task.controller()
+    U, q = ctrl(X, np.full(len(X), aut.initial))
+    last, laps = np.full(len(X), 0), np.zeros(len(X), int)
+    for t in range(1, 400):
+        assert not np.isnan(U).any() and not np.any(q == aut.states.index("failed"))
+        X = model.step(X, U)
+        U, q = ctrl(X, q)
+        lap = q == aut.states.index("lap")
+        last[lap] = t
+        laps += lap
+        bound = np.where(laps > 0, period, worst[cells])  # the first lap: from the start cell
+        assert np.all(t - last <= bound), "a lap took longer than certified"
+    assert laps.min() >= 2
 
 
 # ------------------------------------------------------------------ closed loop

@@ -116,6 +116,25 @@ class Automaton:
         return cls(states, "0", [done], rows, labels=list(dict.fromkeys([*targets, *avoid])))
 
     @classmethod
+    def patrol(cls, targets: Sequence[str], avoid: Sequence[str] = ()) -> Automaton:
+        """Visit ``targets`` in order, again and again, never where a label of ``avoid``
+        holds: a recurrence task (``certq.recurrence``). States ``"seek i"`` wait for target
+        i; reading the last target leads to ``"lap"``, the accepting state, which then waits
+        for the first target again; ``"failed"`` is the sink."""
+        targets, avoid = _targets(targets, avoid)
+        bad = " | ".join(avoid) if avoid else "false"
+        n = len(targets)
+        after = [f"seek {i + 1}" for i in range(n - 1)] + ["lap"]
+        rows = [("failed", "true", "failed")]
+        for state, i in [(f"seek {i}", i) for i in range(n)] + [("lap", 0)]:
+            rows += [(state, bad, "failed"),
+                     (state, f"!({bad}) & {targets[i]}", after[i]),
+                     (state, f"!({bad}) & !{targets[i]}", "seek 0" if state == "lap" else state)]
+        states = [f"seek {i}" for i in range(n)] + ["lap", "failed"]
+        return cls(states, "seek 0", ["lap"], rows,
+                   labels=list(dict.fromkeys([*targets, *avoid])))
+
+    @classmethod
     def reach_any(cls, targets: Sequence[str], avoid: Sequence[str] = ()) -> Automaton:
         """Reach a state where some label of ``targets`` holds, never where one of ``avoid``
         does (states ``"start"``, ``"done"``, ``"failed"``)."""

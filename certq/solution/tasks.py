@@ -26,7 +26,10 @@ class TaskSolution:
     most transitions to acceptance under ``policy`` from every state of the cell with the
     automaton in that state (after reading the state), ``high`` the fewest any controller
     needs; ``policy`` the input id the pessimistic game plays (-1 where the task is done or
-    not won). ``regions`` are the labels' boxes, ``labels`` what the cells know of them."""
+    not won). ``regions`` are the labels' boxes, ``labels`` what the cells know of them;
+    ``objective`` the kind of task: ``"co-safe"`` (done at acceptance), ``"reach-stay"`` or
+    ``"recurrence"`` (``low``: steps to the next accepting visit; the controller never
+    stops)."""
 
     abstraction: Abstraction
     automaton: Automaton
@@ -35,6 +38,7 @@ class TaskSolution:
     low: np.ndarray
     high: np.ndarray
     policy: np.ndarray
+    objective: str = "co-safe"
 
     def from_start(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Worst and best steps from a start in each cell (``inf`` where not won), the

@@ -10,9 +10,10 @@ from certq.solvers.games import Reverse, game_cost, policy_steps, steps_value, w
 from certq.solvers.learning import kernel_available, learn, learn_uniform
 from certq.solvers.names import LEARNERS, OBJECTIVES, SOLVERS, SOUND_SOLVERS
 from certq.solvers.product import product_game, reach_stay
+from certq.solvers.recurrence import recurrence
 from certq.solvers.safety import failure_value
 from certq.solvers.value_iteration import solve
 
 __all__ = ["LEARNERS", "OBJECTIVES", "SOLVERS", "SOUND_SOLVERS", "Reverse", "failure_value",
            "game_cost", "kernel_available", "learn", "learn_uniform", "policy_steps",
-           "product_game", "reach_stay", "solve", "steps_value", "worst_case"]
+           "product_game", "reach_stay", "recurrence", "solve", "steps_value", "worst_case"]

@@ -62,10 +62,10 @@ def reach_stay(abst: Abstraction, region: object) -> TaskSolution:
     ``W``, elsewhere the reach game's input. The result's automaton has one state, accepting
     and labelled ``"G"``: the task has no end, and the controller never stops.
     """
-    regions = {"G": regions_of({"G": region}, _plain(abst).grid.dim)["G"]}
+    regions = {"G": regions_of({"G": region}, task_abstraction(abst).grid.dim)["G"]}
     labels = label_cells(abst.grid, regions, names=["G"])
     return TaskSolution(abst, _staying(labels.names), regions, labels,
-                        *reach_stay_steps(abst, labels))
+                        *reach_stay_steps(abst, labels), objective="reach-stay")
 
 
 def _staying(names: tuple[str, ...]) -> Automaton:
@@ -82,11 +82,11 @@ def reach_stay_steps(abst: Abstraction,
 
     inside, meets = labels.surely[:, 0], labels.maybe[:, 0]
     none = np.zeros(abst.n_cells, bool)
-    kept = dataclasses.replace(_plain(abst), avoid_meets=abst.avoid_meets | ~inside,
+    kept = dataclasses.replace(task_abstraction(abst), avoid_meets=abst.avoid_meets | ~inside,
                                avoid_inside=abst.avoid_inside | ~meets, goal_inside=none,
                                goal_meets=none)
     winning, safe_pairs, _, hopeful, _, _ = games(kept)
-    lib = _kernel(abst)
+    lib = product_kernel(abst)
     parts = Parts.of(abst, _staying(labels.names), labels, lib)._replace(
         start=(winning[:, None], hopeful[:, None]))
     low, high, policy = _games(parts, lib)
@@ -105,7 +105,7 @@ def product_steps(abst: Abstraction, automaton: Automaton,
     if labels.surely.shape[0] != abst.n_cells:
         raise ValueError(f"the cell labels are of {labels.surely.shape[0]} cells, the "
                          f"abstraction has {abst.n_cells}")
-    lib = _kernel(_plain(abst))
+    lib = product_kernel(task_abstraction(abst))
     return _games(Parts.of(abst, automaton, labels, lib), lib)
 
 
@@ -118,7 +118,7 @@ def _games(parts: Parts, lib: ctypes.CDLL | None) -> tuple[np.ndarray, np.ndarra
     return low, high, product_policy(parts, low)
 
 
-def _plain(abst: Abstraction) -> Abstraction:
+def task_abstraction(abst: Abstraction) -> Abstraction:
     """``abst``, refused if its model has a goal: a task names its own regions."""
     if abst.model.goal is not None:
         raise ValueError("a task replaces the model's goal: build the model without goal= and "
@@ -126,7 +126,7 @@ def _plain(abst: Abstraction) -> Abstraction:
     return abst
 
 
-def _kernel(abst: Abstraction) -> ctypes.CDLL | None:
+def product_kernel(abst: Abstraction) -> ctypes.CDLL | None:
     """``product_kernel.c``, or None without a compiler or for a relation too wide for it."""
     lib = native.kernel("product_kernel.c")
     return None if lib is None or abst.n_pairs > np.iinfo(np.int32).max else lib
@@ -177,7 +177,7 @@ def _counts(lib: None, n: int, indptr: np.ndarray, indices: np.ndarray,
     rev_ptr = np.concatenate([[0], np.cumsum(np.bincount(indices[inside], minlength=n))])
     width = reads.sum(axis=2, dtype=np.int64)  # (n_q, n): |D(q, s')|
     entries = np.where(inside, indices, 0)
-    pending = np.stack([_row_sums(np.where(inside, width[q][entries], 0), indptr)
+    pending = np.stack([row_sums(np.where(inside, width[q][entries], 0), indptr)
                         for q in range(n_q)])
     leaves = np.zeros(n_pairs, bool)
     leaves[pair_of[~inside]] = True
@@ -238,7 +238,7 @@ def _predecessors(parts: Parts, frontier: np.ndarray) -> tuple[np.ndarray, np.nd
                                                      + offset].astype(np.int64)
 
 
-def _row_sums(values: np.ndarray, indptr: np.ndarray) -> np.ndarray:
+def row_sums(values: np.ndarray, indptr: np.ndarray) -> np.ndarray:
     """The sum of each CSR row of ``values`` (rows may be empty)."""
     total = np.concatenate([[0], np.cumsum(values, dtype=np.int64)])
     return total[indptr[1:]] - total[indptr[:-1]]
