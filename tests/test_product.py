@@ -14,6 +14,7 @@ import pytest
 import certq
 from certq import native
 from certq.abstraction import Abstraction
+from certq.abstraction.grid import box_meets
 from certq.abstraction.labels import CellLabels, label_cells, valuation_of
 from certq.model.automaton import Automaton
 from certq.solution import controller_c_code, controller_function
@@ -514,3 +515,20 @@ def test_the_exported_task_controller_is_the_controller(glider, tmp_path) -> Non
     assert np.array_equal(got_u.ravel(), U.ravel(), equal_nan=True)
     assert not np.isnan(U).all() and np.isnan(U).any()
     assert (controller_c_code(task.controller(), tmp_path, "glider_task")).is_file()
+
+
+def test_the_summary_states_what_the_games_certify(glider) -> None:
+    _, task = glider
+    worst, best = task.from_start(np.arange(task.abstraction.n_cells))
+    text = " ".join(task.summary(start=([-0.1, -0.1], [0.1, 0.1])).split())
+    won = np.isfinite(worst)
+    assert f"({won.mean():.1%} of the cells)" in text
+    assert f"at most {worst[won].max():.0f}." in text
+    assert "In automaton state '2': accepting" in text
+    cells = np.flatnonzero(task.abstraction.grid.cells_where(
+        (np.array([-0.1, -0.1]), np.array([0.1, 0.1])), box_meets))
+    w, b = task.from_start(cells)
+    assert f"at most {w.max():.0f} transitions; no controller needs fewer than {b.min():.0f}" \
+        in text
+    patrol = recurrence(task.abstraction, Automaton.patrol(["A", "B"]), REGIONS_2)
+    assert f"the next comes within {1 + patrol.low.max()} transitions" in patrol.summary()

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from certq.abstraction import Abstraction
+from certq.abstraction.grid import box_meets
 from certq.abstraction.labels import CellLabels, valuation_of
 from certq.model.automaton import Automaton
 
@@ -62,6 +63,46 @@ class TaskSolution:
         """The cells from every state of which the controller completes the task, (n_cells,)
         bool."""
         return np.isfinite(self.from_start(np.arange(self.abstraction.n_cells))[0])
+
+    def summary(self, start: tuple | None = None) -> str:
+        """What the games certify, in words: the share of the cells won from the automaton's
+        initial state and the worst case there, per automaton state the cells won and their
+        worst case, and, for a ``start`` box (lo, hi), the worst and best case from it."""
+        abst, aut = self.abstraction, self.automaton
+        k = abst.model.steps_per_transition
+        unit = "transitions" if k == 1 else f"transitions ({k} steps of the model's map each)"
+        what = {"co-safe": "completes the task (reaches an accepting state)",
+                "reach-stay": "reaches the invariant set in the region, to stay there forever,",
+                "recurrence": "visits an accepting state"}[self.objective]
+        worst, _ = self.from_start(np.arange(abst.n_cells))
+        won = np.isfinite(worst)
+        lines = [f"certq task for {abst.model.name!r}: {self.objective}, automaton states "
+                 f"{list(aut.states)}, labels {list(aut.labels)}",
+                 f"  From every state of the certified cells ({won.mean():.1%} of the cells), "
+                 f"the controller with memory, starting in {aut.states[aut.initial]!r}, "
+                 f"{what} within the cell's number of {unit}, at most "
+                 f"{worst[won].max() if won.any() else 0:.0f}."]
+        for q, name in enumerate(aut.states):
+            mine = self.low[:, q] >= 0
+            if not mine.any():
+                continue
+            done = self.objective == "co-safe" and aut.accepting[q]
+            lines.append(f"  In automaton state {name!r}: " + (
+                "accepting, the task is done." if done else
+                f"{mine.mean():.1%} of the cells won, at most {self.low[mine, q].max()} "
+                f"transitions."))
+        if start is not None:
+            cells = np.flatnonzero(abst.grid.cells_where(
+                tuple(np.asarray(b, float) for b in start), box_meets))
+            w, b = self.from_start(cells)
+            lines.append(f"  From every state of the box [{list(start[0])}, {list(start[1])}]: "
+                         f"at most {w.max():.0f} transitions; no controller needs fewer than "
+                         f"{b.min():.0f}." if np.isfinite(w).all() else
+                         "  Some cell of the start box is not certified.")
+        if self.objective == "recurrence" and won.any():
+            lines.append(f"  After each accepting visit the next comes within "
+                         f"{1 + self.low.max()} transitions, forever.")
+        return "\n".join(lines)
 
     def controller(self) -> TaskController:
         """The refined state feedback with the automaton as its memory."""
