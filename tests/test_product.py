@@ -421,7 +421,7 @@ def test_recurrence_is_the_brute_force_nested_fixed_point(line_base, seed) -> No
 
 
 def test_patrol_visits_its_targets_again_and_again(glider) -> None:
-    """1,000 true runs of the glider patrolling A and B from won cells: 'lap' comes back
+    """10^4 true runs of the glider patrolling A and B from won cells: 'lap' comes back
     within 1 + max(low) transitions, again and again, for 400 transitions."""
     model, coarse = glider
     task = recurrence(coarse.abstraction, Automaton.patrol(["A", "B"], avoid=["C"]), REGIONS_2)
@@ -431,7 +431,7 @@ def test_patrol_visits_its_targets_again_and_again(glider) -> None:
     assert won.size > 0.2 * abst.n_cells and task.objective == "recurrence"
     period = 1 + int(task.low.max())
     rng = np.random.default_rng(4)
-    cells = rng.choice(won, 1000)
+    cells = rng.choice(won, 10_000)
     lo, hi = abst.grid.cell_bounds(cells)
     X = lo + rng.random(lo.shape) * (hi - lo)
     ctrl = task.controller()
@@ -466,7 +466,7 @@ def glider():
 
 
 def test_true_runs_visit_the_targets_in_order_within_the_certified_steps(glider) -> None:
-    """3,000 runs of the true map from certified cells, the controller reading the true
+    """10^4 runs of the true map from certified cells, the controller reading the true
     states' labels: each visits A, then B, never C, within its cell's certified steps."""
     model, task = glider
     abst, aut = task.abstraction, task.automaton
@@ -475,7 +475,7 @@ def test_true_runs_visit_the_targets_in_order_within_the_certified_steps(glider)
     assert certified.size > 0.2 * abst.n_cells
     assert np.array_equal(task.winning, np.isfinite(worst))
     rng = np.random.default_rng(5)
-    cells = rng.choice(certified, 3000)
+    cells = rng.choice(certified, 10_000)
     lo, hi = abst.grid.cell_bounds(cells)
     X = lo + rng.random(lo.shape) * (hi - lo)
     ctrl = task.controller()
