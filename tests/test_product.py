@@ -532,3 +532,25 @@ def test_the_summary_states_what_the_games_certify(glider) -> None:
         in text
     patrol = recurrence(task.abstraction, Automaton.patrol(["A", "B"]), REGIONS_2)
     assert f"the next comes within {1 + patrol.low.max()} transitions" in patrol.summary()
+
+
+def test_the_gym_policy_keeps_the_automaton_state_between_steps(glider) -> None:
+    from certq.ui.gym import GymPolicy
+
+    model, task = glider
+    ctrl = task.controller()
+    policy = GymPolicy(ctrl, action_of=lambda u: u, state_of=lambda obs, env: obs)
+    worst, _ = task.from_start(np.arange(task.abstraction.n_cells))
+    start = task.abstraction.grid.cell_bounds(int(np.argmax(np.where(np.isfinite(worst),
+                                                                     worst, -1))))[0]
+    for _ in range(2):  # a second episode starts from the initial automaton state again
+        policy.reset()
+        x, q = start.copy(), task.automaton.initial
+        while True:
+            u, q = ctrl(x, q)
+            if task.automaton.accepting[q]:  # done: no input any more
+                with pytest.raises(ValueError, match="a task done"):
+                    policy(x)
+                break
+            assert np.array_equal(policy(x), u) and policy.memory == q
+            x = model.step(x[None], u[None])[0]

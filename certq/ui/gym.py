@@ -45,21 +45,36 @@ def true_state(observation: np.ndarray, env: object | None) -> np.ndarray:
 
 
 class GymPolicy:
-    """A certq controller as a gymnasium policy: ``policy(observation, env) -> action``."""
+    """A certq controller as a gymnasium policy: ``policy(observation, env) -> action``.
 
-    def __init__(self, controller: Callable[[np.ndarray], np.ndarray],
+    A controller with memory (a task's :class:`certq.solution.TaskController`) keeps its
+    automaton's state here between steps; :meth:`reset` starts an episode from the automaton's
+    initial state (``run_episodes`` calls it after each ``env.reset``)."""
+
+    def __init__(self, controller: Callable,
                  action_of: Callable[[np.ndarray], object] = mountain_car_action,
                  state_of: Callable[[np.ndarray, object], np.ndarray] = true_state) -> None:
         self.controller = controller
         self.action_of = action_of
         self.state_of = state_of
+        self.memory: int | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Start an episode: the automaton's initial state, for a controller with memory."""
+        automaton = getattr(self.controller, "automaton", None)
+        self.memory = None if automaton is None else int(automaton.initial)
 
     def __call__(self, observation: np.ndarray, env: object | None = None) -> object:
         state = self.state_of(observation, env)
-        u = self.controller(state)
+        if self.memory is None:
+            u = self.controller(state)
+        else:
+            u, memory = self.controller(state, self.memory)
+            self.memory = int(memory)
         if np.any(np.isnan(u)):
             raise ValueError(f"the controller has no input for the state {state.tolist()} "
-                             f"(outside the certified state box)")
+                             f"(outside the certified state box, or a task done or not won)")
         return self.action_of(u)
 
 
@@ -74,6 +89,7 @@ def run_episodes(policy: GymPolicy, env_id: str = "MountainCar-v0", episodes: in
     try:
         for i in range(episodes):
             obs, _ = env.reset(seed=seed + i)
+            policy.reset()
             total, steps, terminated, truncated = 0.0, 0, False, False
             while not (terminated or truncated):
                 obs, reward, terminated, truncated, _ = env.step(policy(obs, env))
