@@ -228,6 +228,37 @@ def test_each_axis_share_is_rounded_outward_on_its_own():
             assert Fraction(t_hi[kk, i, c]) >= max(lo_a * x, hi_a * x) + m
 
 
+@pytest.mark.parametrize("compiled", [True, False])
+def test_each_box_sums_its_base_and_the_axes_shares_outward(compiled):
+    """affine_boxes' box is base + share of axis 0 + ... + share of axis n - 1, each sum
+    rounded outward: against the exact sum of those floats (Fractions), on decimal bases and
+    coefficients of both signs and several scales, whose sums cancel and round, so that to
+    nearest a sum falls inside the exact one on a share of the pairs; both twins, each on its
+    own (the comparison of the twins would not see the same slip made in both)."""
+    from certq.abstraction.affine import AffineForm, axis_terms
+
+    if compiled and not native.enabled():
+        pytest.skip("no C compiler")
+    rng = np.random.default_rng(12)
+    k, n = 3, 3
+    a = rng.integers(-999, 1000, (k, n, n)) / 10.0 ** rng.integers(0, 4, (k, n, n))
+    base = rng.integers(-9999, 9999, (k, n)) / 10.0 ** rng.integers(0, 5, (k, n))
+    form = AffineForm(a, a, np.abs(a), base, base + rng.integers(0, 9, (k, n)) / 7.0)
+    grid = Grid([-1.3, -0.7, -2.1], [0.9, 1.1, 0.3], [4, 5, 6])
+    rows = Slab.of(grid, 0, grid.shape[0])
+    with native.disabled(not compiled):
+        lo, hi, _ = affine_boxes(form, rows)
+    terms = [axis_terms(form, c, h, j)
+             for j, (c, h) in enumerate(zip(rows.centres, rows.half_widths))]
+    for *cell, kk in np.ndindex(*grid.shape, k):
+        for i in range(n):
+            least = Fraction(form.base_lo[kk, i]) + sum(Fraction(t[0][kk, i, c])
+                                                        for t, c in zip(terms, cell))
+            most = Fraction(form.base_hi[kk, i]) + sum(Fraction(t[1][kk, i, c])
+                                                       for t, c in zip(terms, cell))
+            assert Fraction(lo[i][(*cell, kk)]) <= least and most <= Fraction(hi[i][(*cell, kk)])
+
+
 # ------------------------------------------------------------------ twins
 @pytest.mark.parametrize("name", ["dcdc", "3-d, 70 inputs", "1-d"])
 def test_compiled_boxes_equal_numpy_bit_for_bit(name):

@@ -16,11 +16,15 @@ import numpy as np
 import pytest
 
 import certq
-from certq.abstraction import enclosures
+from certq import native
+from certq.abstraction import affine, enclosures
+from certq.abstraction.grid import Grid
 from certq.abstraction.slab import Slab
 from certq.certificate import apriori
 from certq.inclusion import float_bound as fb
 from certq.inclusion import float_error as fe
+from certq.model.catalog import load_model
+from certq.solution import Backup
 
 
 def exact(x: float) -> Fraction:
@@ -79,6 +83,68 @@ def test_radius_widened_by_the_float_margin_is_never_below_their_exact_sum(
                 assert w >= rr + ee
                 checked += 1
     assert checked > 0
+
+
+# ---------------------------------------------------------------------------- the grid
+def _cancelling_axes(rng: np.random.Generator, n: int):
+    """Axes (lo, hi, K) whose exact edge lo + (hi - lo) i / K lies within a few ulps of 0 at
+    some i: there lo + (hi - lo) i / K cancels, its rounding is a spacing of a tiny number,
+    and the product (hi - lo) i / K must be rounded outward by its own two steps."""
+    for _ in range(n):
+        count = int(rng.integers(2, 50))
+        i = int(rng.integers(1, count))
+        width = float(rng.uniform(0.5, 1.0)) * 2.0 ** int(rng.integers(-5, 5))
+        lo = -(width * i / count) * (1 + int(rng.integers(-3, 4)) * 2.0 ** -52)
+        yield lo, lo + width, count
+
+
+def test_the_cells_widened_to_the_exact_grid_hold_the_exact_edges() -> None:
+    """Grid.exact_axis_boxes against the exact edges lo + (hi - lo) i / K (Fractions), on axes
+    whose edges cancel to near 0 (a random axis rarely does), and on one whose width hi - lo
+    overflows, where only rounding it down keeps the boxes finite and sound."""
+    rng = np.random.default_rng(64)
+    huge = 0.75 * np.finfo(float).max
+    for lo, hi, count in [*_cancelling_axes(rng, 1000), (-huge, huge, 8)]:
+        with np.errstate(over="ignore", invalid="ignore"):  # the last grid overflows
+            grid = Grid([lo], [hi], [count])
+            low, high = (v[:, 0] for v in grid.exact_axis_boxes(0))
+        assert np.all(low <= grid.edges[0][:-1]) and np.all(high >= grid.edges[0][1:])
+        a, b = exact(lo), exact(hi)
+        for i in range(count):
+            assert exact(low[i]) <= a + (b - a) * Fraction(i, count), (lo, hi, count, i)
+            assert high[i] == np.inf or exact(high[i]) >= a + (b - a) * Fraction(i + 1, count)
+
+
+# ------------------------------------------------------------------- the affine path
+def test_the_radius_every_cell_of_an_input_shares_is_never_below_the_exact_sum() -> None:
+    """affine.shared_radius, the float margin plus |B_k| times the input cell's and the
+    disturbance box's half-widths: decimal factors whose products and sums round, so that to
+    nearest the radius falls below the exact sum on a share of the inputs (the boxes' later
+    roundings hide that from a test of the boxes)."""
+    rng = np.random.default_rng(61)
+    k, n, axes = 60, 3, 4
+    margin = rng.permutation(_ragged(rng, k * n // 4))[:k * n].reshape(k, n) * 1e-6
+    mag = rng.permutation(_ragged(rng, k * n * axes // 4)).reshape(k, n, axes)
+    halves = rng.permutation(_ragged(rng, k * axes // 4)).reshape(k, axes)
+    mag[:, 0, 1] = 0.0  # a disturbance that does not enter row 0
+    radius = affine.shared_radius(margin, mag, halves)
+    for a, i in np.ndindex(k, n):
+        total = exact(margin[a, i]) + sum(exact(mag[a, i, j]) * exact(halves[a, j])
+                                          for j in range(axes))
+        assert exact(radius[a, i]) >= total
+
+
+def test_the_base_box_is_widened_outward_by_the_shared_radius() -> None:
+    """affine.widened, [lo - r, hi + r] of f(z_k)'s enclosure: at most the exact lo - r and
+    at least the exact hi + r, on decimal bounds of both signs and radii at many scales."""
+    rng = np.random.default_rng(62)
+    size = 4000
+    lo = rng.integers(-9999, 9999, size) / 10.0 ** rng.integers(0, 6, size)
+    hi = lo + rng.integers(0, 999, size) / 10.0 ** rng.integers(0, 6, size)
+    radius = rng.permutation(_ragged(rng, size // 4)) * 10.0 ** rng.integers(-9, 1, size)
+    w_lo, w_hi = affine.widened(lo, hi, radius)
+    for a, b, r, x, y in zip(*(exact_all(v) for v in (lo, hi, radius, w_lo, w_hi))):
+        assert x <= a - r and y >= b + r
 
 
 # ----------------------------------------------------------- the float-error rules
@@ -251,6 +317,34 @@ def test_the_width_that_caps_an_error_bound_is_never_below_the_exact_width() -> 
     capped = fb._settled(np.full(lo.size, np.inf), value, [np.zeros(lo.size)])
     for c, a, b in zip(exact_all(capped), exact_all(lo), exact_all(hi)):
         assert c >= b - a
+
+
+# ------------------------------------------------------------------------ the solution
+@pytest.mark.parametrize("compiled", [True, False])
+def test_how_far_a_sweep_moved_the_values_is_never_below_the_exact_distance(compiled):
+    """Backup.step's ``moved``, max over the cells of |v' - v| for each table rounded up (the
+    strategy solver weighs it against the residual), compiled and in numpy, each against
+    Fractions: finite tables with decimal noise, whose distances round, so that to nearest the
+    greatest falls below the exact one in some sweeps (checked: the test can fail)."""
+    if compiled and not native.enabled():
+        pytest.skip("no C compiler")
+    abst = certq.abstract(load_model("van_der_pol"), cells=[6, 5],
+                          input_values=[[-1.0], [0.0], [1.0]])
+    backup, n = Backup(abst, 0.95), abst.n_cells
+    rng = np.random.default_rng(63)
+    short = 0
+    for _ in range(12):
+        q = backup.sweep(*backup.initial(0.0))
+        q = tuple(t + rng.integers(-999, 999, t.shape) / 10.0 ** rng.integers(1, 6, t.shape)
+                  for t in q)
+        v = backup.values(*q)
+        with native.disabled(not compiled):
+            done = backup.step(*v, values=True)
+        for moved, new, old in zip(done.moved, (done.v_low, done.v_high), v):
+            distance = max(abs(exact(a) - exact(b)) for a, b in zip(new[:n], old[:n]))
+            assert exact(moved) >= distance
+            short += exact(np.max(np.abs(new[:n] - old[:n]))) < distance
+    assert short > 0
 
 
 # ------------------------------------------------------------------- the certificates

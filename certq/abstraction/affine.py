@@ -90,16 +90,35 @@ def _form(model: Model, finite: bool, shape: tuple[int, int],
         return None
     mag = np.maximum(np.abs(a_lo), np.abs(a_hi))
     in_lo, in_hi = model.with_disturbances(lo, hi)
-    spread = np.stack(_domain_margins(model, in_lo.tobytes(), in_hi.tobytes()), axis=1)
+    margin = np.stack(_domain_margins(model, in_lo.tobytes(), in_hi.tobytes()), axis=1)
     rest = np.hstack([np.zeros((k, 0)) if finite else halves,
                       np.broadcast_to(model.disturbance_half_widths, (k, model.p))])
-    for j in range(rest.shape[1]):  # the input cells' and the disturbances' share
-        spread = up(spread + mag[:, :, n + j] * rest[:, j:j + 1])
-    base_lo, base_hi = down(b_lo[:, :, 0] - spread), up(b_hi[:, :, 0] + spread)
+    spread = shared_radius(margin, mag[:, :, n:], rest)  # the input cells' and disturbances'
+    base_lo, base_hi = widened(b_lo[:, :, 0], b_hi[:, :, 0], spread)
     if not (np.all(np.isfinite(base_lo)) and np.all(np.isfinite(base_hi))):
         return None
     return AffineForm(*(np.ascontiguousarray(v) for v in
                         (a_lo[:, :, :n], a_hi[:, :, :n], mag[:, :, :n], base_lo, base_hi)))
+
+
+def shared_radius(margin: np.ndarray, mag: np.ndarray, halves: np.ndarray) -> np.ndarray:
+    """The radius every cell of an input shares, (K, n): the float margin (K, n) plus each
+    input or disturbance axis j's ``mag[:, :, j] * halves[:, j]`` (|B_k| (K, n, J) times the
+    half-widths (K, J)), at least the exact sum. The terms are nonnegative, so one ``up`` after
+    each addition covers the product's rounding too: the rounded product is at most the
+    rounded sum, so its error and the sum's are each at most half the sum's spacing, which
+    ``up`` adds once."""
+    radius = margin
+    for j in range(halves.shape[1]):
+        radius = up(radius + mag[:, :, j] * halves[:, j:j + 1])
+    return radius
+
+
+def widened(lo: np.ndarray, hi: np.ndarray,
+            radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``[lo - radius, hi + radius]`` rounded outward: at most the exact ``lo - radius``, at
+    least the exact ``hi + radius`` (to nearest, either may fall a half spacing inside)."""
+    return down(lo - radius), up(hi + radius)
 
 
 def is_affine(model: Model, values: np.ndarray | None) -> bool:

@@ -95,13 +95,20 @@ class Grid:
 
         The exact edges are lo + (hi - lo) i / K in real arithmetic, of the grid's float bounds;
         each is enclosed by rounding every operation outward, and the enclosure is joined with
-        the float edge, so each returned cell holds the float cell and the exact one."""
+        the float edge, so each returned cell holds the float cell and the exact one.
+
+        i / K is left rounded to nearest: the two outward roundings of (hi - lo) i / K cover
+        it. With u = 2^-53 and v = u / (1 + u), a positive real x rounded to nearest and then
+        one step outward moves at least v x / 2 outward, and fl(i / K) is within u / (1 + 1/K)
+        of i / K relatively (i / K is a power of two, or at least 1/K of one above it), so the
+        rounded product is at most (1 - v/2)^2 (1 + v) < 1 times the exact one, and at least
+        (1 + v/2)^2 (1 - u / (1 + 1/K)) > 1 times it for K <= 2^40 (MAX_CELLS). ``down(span)``
+        also keeps a width that overflows finite."""
         lo, count, edges = self.lo[k], self.shape[k], self.edges[k]
-        steps = np.arange(count + 1) / count  # i / K to nearest; the exact one lies in [0, 1]
-        share_lo, share_hi = np.maximum(down(steps), 0.0), np.minimum(up(steps), 1.0)
+        steps = np.arange(count + 1) / count  # i / K to nearest, in [0, 1]
         span = self.hi[k] - lo  # hi - lo > 0
-        low = np.minimum(down(lo + down(down(span) * share_lo)), edges)
-        high = np.maximum(up(lo + up(up(span) * share_hi)), edges)
+        low = np.minimum(down(lo + down(down(span) * steps)), edges)
+        high = np.maximum(up(lo + up(up(span) * steps)), edges)
         return low[:-1, None], high[1:, None]
 
     def locate(self, X: np.ndarray) -> np.ndarray:

@@ -16,7 +16,9 @@ import or a mutated kernel does not compile; "twin only" when a mutant marked ``
 caught by a twin comparison alone. ``--rounding-calls`` runs the generated family of
 tests/mutants/sites.py instead (one mutant per use of ``up`` or ``down`` in certq). Compiled
 kernels go to a cache of this run (seeded from the user's cache, keyed by source hash, so a
-mutated kernel always compiles fresh). The exit status is 0 when every mutant run was killed.
+mutated kernel always compiles fresh). ``certq.models`` lives in the repository's models/
+folder, which an editable install maps to the repository itself: tests/mutants/site/
+sitecustomize.py points it at the copy's. The exit status is 0 when every mutant run was killed.
 
 This is a script, not a test module: pytest does not collect it (no test_ prefix).
 """
@@ -46,6 +48,8 @@ DOCS = ROOT / "docs" / "testing.md"
 MARKERS = {False: ("<!-- mutants: begin -->", "<!-- mutants: end -->"),
            True: ("<!-- rounding calls: begin -->", "<!-- rounding calls: end -->")}
 """The section of docs/testing.md of each family (hand-made, or ``--rounding-calls``)."""
+SITE = Path(__file__).resolve().parent / "site"
+"""Holds the ``sitecustomize`` that makes ``certq.models`` the copy's (CERTQ_MUTANT_COPY)."""
 KERNELS = ("successors.c", "solve_kernel.c", "learn_kernel.c", "affine.c", "safety_kernel.c")
 
 
@@ -109,10 +113,12 @@ def suite_files(dest: Path, first: tuple[str, ...]) -> list[str]:
 
 
 def environment(dest: Path, cache: Path) -> dict[str, str]:
-    """The copy first on the path (subprocesses of the tests inherit it), the run's kernel
-    cache, and compiled kernels on."""
+    """The copy first on the path (subprocesses of the tests inherit it), then ``SITE``
+    (certq.models from the copy too), the run's kernel cache, and compiled kernels on."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(dest)] + [p for p in [env.get("PYTHONPATH")] if p])
+    env["PYTHONPATH"] = os.pathsep.join([str(dest), str(SITE)]
+                                        + [p for p in [env.get("PYTHONPATH")] if p])
+    env["CERTQ_MUTANT_COPY"] = str(dest)
     env["CERTQ_CACHE"] = str(cache)
     env["PYTHONDONTWRITEBYTECODE"] = "1"
     env.pop("CERTQ_NATIVE", None)
@@ -178,12 +184,14 @@ class Run:
         return self.confirmed[node]
 
 
-def imports_copy(dest: Path, cache: Path) -> str:
-    """Where ``import certq`` finds the package in the copy's environment."""
-    done = subprocess.run([sys.executable, "-c", "import certq; print(certq.__file__)"],
+def imports_copy(dest: Path, cache: Path) -> list[str]:
+    """Where ``import certq`` and ``import certq.models`` find the packages in the copy's
+    environment."""
+    done = subprocess.run([sys.executable, "-c", "import certq, certq.models as m; "
+                           "print(certq.__file__); print(m.__file__)"],
                           cwd=dest, env=environment(dest, cache), capture_output=True,
                           text=True, check=True)
-    return done.stdout.strip()
+    return done.stdout.splitlines()
 
 
 def compiles(mutant: Mutant, dest: Path, env: dict[str, str]) -> str:
@@ -354,9 +362,10 @@ def main(argv: list[str]) -> int:
         run = Run(work, work / "cache", args.timeout, args.keep, args.first_only)
         seed_cache(run.cache)
         run.clean = run.fresh("clean")
-        found = imports_copy(run.clean, run.cache)
-        if not found.startswith(str(run.clean)):
-            raise SystemExit(f"the copy imports certq from {found}, not from itself")
+        found = [f for f in imports_copy(run.clean, run.cache) if not f.startswith(
+            str(run.clean))]
+        if found:
+            raise SystemExit(f"the copy imports {found}, not its own files")
         results = run_all(chosen, run, args.jobs)
     finally:
         if args.keep:
