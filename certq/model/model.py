@@ -21,7 +21,13 @@ from certq.inclusion import IntervalFunction, check_supported, up
 from certq.model.arguments import (Box, avoid_boxes, checked_box, checked_expression, goal_box,
                                    distinct_symbols, disturbance_box, labels, optional_value,
                                    warn_unused)
+from certq.model.flow import solve_flow
 from certq.model.macro import repeated, repeated_box, repeated_names
+from certq.model.validated import validated_map
+
+INTEGRATORS = ("rk4", "validated")
+"""``Model(..., dt=..., integrator=...)``: what the guarantees of a continuous-time model are
+about, the RK4 map or the ODE's exact solution (:mod:`certq.model.validated`)."""
 
 
 def _identifier(name: str) -> str:
@@ -60,6 +66,13 @@ class Model:
         avoid: boxes that are absorbing failures worth ``avoid_value``.
         dt, substeps: continuous time is discretised by ``substeps`` RK4 steps over ``dt``,
             the input and the disturbance held constant over the period.
+        integrator: with ``dt``, what the guarantees are about. ``"rk4"`` (default): the RK4
+            map itself. ``"validated"``: the exact solution phi(dt; x, u, w) of the ODE
+            (:mod:`certq.model.validated`): the map is RK4 plus an integration error e, a
+            disturbance in [-rho, rho] (:attr:`integration_error`) appended to w, so every
+            enclosure holds the solution; the substeps are doubled until rho is small, and
+            dynamics that are not smooth are refused. ``step`` (e = 0) stays the RK4 map;
+            :meth:`flow` integrates the ODE itself.
         outside_value, avoid_value: the value of leaving the state box and of entering an avoid
             box. ``None`` (default) means "as bad as anything": the lowest reward forever,
             min g / (1 - gamma), fixed once gamma is known.
@@ -100,7 +113,7 @@ class Model:
                  input_names: Sequence[str] | None = None, w: ca.SX | None = None,
                  disturbance_bounds: Sequence | None = None,
                  disturbance_names: Sequence[str] | None = None,
-                 steps_per_transition: int = 1) -> None:
+                 steps_per_transition: int = 1, integrator: str = "rk4") -> None:
         if not isinstance(name, str) or not name:
             raise TypeError(f"name must be a non-empty string, got {name!r}")
         self.name = name
@@ -121,13 +134,23 @@ class Model:
                                or not math.isfinite(dt) or dt <= 0):
             raise ValueError(f"dt must be a positive finite number or None, got {dt!r}")
         self.dt = None if dt is None else float(dt)
+        if integrator not in INTEGRATORS or (integrator != "rk4" and self.dt is None):
+            raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, and "
+                             f"'validated' needs dt, got {integrator!r} with dt={dt!r}")
         symbols = (x, u, self.w) if self.p else (x, u)
         expr = checked_expression(dynamics, symbols, self.n, "dynamics")
-        if self.dt is not None:
-            rhs = ca.Function("rhs", list(symbols), [expr])
-            expr = rk4(rhs, x, u, self.dt, self.substeps, self.w if self.p else None)
         reward = checked_expression(reward, symbols, 1, "reward")
         warn_unused(self.w, ca.vertcat(expr, reward))
+        self.integrator = None if self.dt is None else integrator
+        self.integration_error: np.ndarray | None = None
+        self._rhs_function = None if self.dt is None else ca.Function(
+            "rhs", [x, u, self.w], [expr], ["x", "u", "w"], ["dxdt"])
+        self._user_p = self.p
+        if self.integrator == "rk4":
+            rhs = ca.Function("rhs", list(symbols), [expr])
+            expr = rk4(rhs, x, u, self.dt, self.substeps, self.w if self.p else None)
+        elif self.integrator == "validated":
+            expr, symbols = self._validated(expr)
         if self.steps_per_transition > 1:
             k = self.steps_per_transition
             expr, reward, self.w = repeated(x, u, self.w, expr, reward, k)
@@ -141,6 +164,25 @@ class Model:
         self.outside_value = optional_value(outside_value, "outside_value")
         self.avoid_value = optional_value(avoid_value, "avoid_value")
         self._functions(symbols)
+
+    def _validated(self, rhs: ca.SX) -> tuple[ca.SX, tuple[ca.SX, ...]]:
+        """The validated map (RK4 plus the integration error e), with e appended to w, its box
+        [-rho, rho] to the disturbance box and its names to the disturbance names."""
+        held = ca.vertcat(self.u, self.w)
+        held_box = tuple(np.concatenate([a, b]) for a, b in
+                         zip(self.input_bounds, self.disturbance_bounds))
+        vm = validated_map(rhs, self.x, held, self.dt, self.substeps, self.state_bounds,
+                           held_box, self.steps_per_transition)
+        self.substeps, self.integration_error = vm.substeps, vm.radius
+        self.w = ca.vertcat(self.w, vm.error)
+        self.p += self.n
+        self.disturbance_bounds = tuple(np.concatenate([b, s * vm.radius]) for b, s in
+                                        zip(self.disturbance_bounds, (-1.0, 1.0)))
+        for b in self.disturbance_bounds:
+            b.setflags(write=False)
+        self.disturbance_names += tuple(f"integration error of {name}"
+                                        for name in self.state_names)
+        return vm.next_state, (self.x, self.u, self.w)
 
     def _functions(self, symbols: tuple[ca.SX, ...]) -> None:
         """The float evaluators of f and g, checked for operations without interval rules."""
@@ -156,6 +198,8 @@ class Model:
 
     def __repr__(self) -> str:
         kind = f"continuous, dt={self.dt}, {self.substeps} RK4 substeps" if self.dt else "discrete"
+        if self.integrator == "validated":
+            kind += ", validated"
         disturbed = f", p={self.p} disturbances" if self.p else ""
         macro = (f", {self.steps_per_transition} steps per transition"
                  if self.steps_per_transition > 1 else "")
@@ -190,6 +234,16 @@ class Model:
         return h
 
     @property
+    def integration_error_columns(self) -> np.ndarray:
+        """The positions in w of the integration-error symbols of a validated model (the last
+        n of each period's columns), empty otherwise."""
+        if self.integration_error is None:
+            return np.zeros(0, np.int64)
+        per = self.p // self.steps_per_transition
+        return np.array([i * per + per - self.n + j for i in range(self.steps_per_transition)
+                         for j in range(self.n)], np.int64)
+
+    @property
     def disturbance_radius(self) -> float:
         """omega: the largest of :attr:`disturbance_half_widths`, 0 without disturbances."""
         return float(np.max(self.disturbance_half_widths, initial=0.0))
@@ -211,6 +265,20 @@ class Model:
             return np.empty((0, self.n))
         out = self.dynamics_function(*(a.T for a in args))
         return np.asarray(out, float).T.reshape(len(args[0]), self.n)
+
+    def flow(self, X: np.ndarray, U: np.ndarray, W: np.ndarray | None = None,
+             rtol: float = 1e-12, atol: float = 1e-12) -> np.ndarray:
+        """The ODE's solution over a transition (``steps_per_transition`` periods of dt) on
+        many points, by scipy's ``solve_ivp`` (DOP853, :mod:`certq.model.flow`): a tight float
+        reference, not an enclosure. X, U and W as in :meth:`step`; the integration-error
+        columns of a validated model's W are ignored. NaN where the solver failed."""
+        if self.dt is None:
+            raise ValueError("flow needs a continuous-time model (dt=...)")
+        args = self._points(X, U, W, "flow")
+        N, k = len(args[0]), self.steps_per_transition
+        W = args[2] if self.p else np.zeros((N, 0))
+        held = W.reshape(N, k, -1)[:, :, :self._user_p]
+        return solve_flow(self._rhs_function, args[0], args[1], held, self.dt, rtol, atol)
 
     def reward_at(self, X: np.ndarray, U: np.ndarray, W: np.ndarray | None = None) -> np.ndarray:
         """g(x, u, w) in floating point on many points -> (N,); ``W`` as in :meth:`step`."""

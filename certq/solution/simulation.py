@@ -1,5 +1,8 @@
 """Closed-loop runs of the true model (``Model.step``, not the abstraction) under a controller.
 
+``plant="flow"`` runs a continuous-time model on the ODE's solution instead (``Model.flow``:
+scipy's DOP853 at tolerances 1e-12), the plant that ``integrator="validated"`` certifies.
+
 Each state is classified as in docs/abstraction.md before an input is applied: in the state box
 and an avoid box (stop, ``entered_avoid``), in the goal (stop, ``reached_goal``), outside the
 box or not a real point (stop, ``left_box``); otherwise the controller's input is applied,
@@ -75,7 +78,7 @@ Disturbance = Union[None, str, np.ndarray, Callable[[int, np.ndarray], np.ndarra
 
 def simulate(model: Model, controller: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
              steps: int = 200, *, disturbance: Disturbance = None,
-             seed: int | None = None) -> Trajectory | BatchTrajectory:
+             seed: int | None = None, plant: str = "step") -> Trajectory | BatchTrajectory:
     """Run the true model from ``x0`` under ``controller`` (states (N, n) -> inputs (N, m)).
 
     ``x0`` of shape (n,) gives a :class:`Trajectory`; (N, n) gives a :class:`BatchTrajectory`
@@ -86,14 +89,23 @@ def simulate(model: Model, controller: Callable[[np.ndarray], np.ndarray], x0: n
     ``numpy.random.default_rng(seed)``), an array of shape (steps, p) (the same sequence for
     every run) or (steps, N, p), or a strategy ``disturbance(t, states) -> (len(states), p)``.
     Every disturbance must lie in the box; the runs record them.
+
+    ``plant`` is ``"step"`` (default: ``Model.step``, the map in floating point; for a
+    continuous-time model the RK4 map) or ``"flow"`` (``Model.flow``: the ODE's solution by a
+    tight reference integrator, continuous-time models only; a validated model's
+    integration-error disturbances are then ignored).
     """
     check_instance(model, Model, "model")
     steps = check_count(steps, "steps", 0)
     x0 = np.asarray(x0, float)
     if x0.ndim not in (1, 2) or x0.shape[-1] != model.n:
         raise ValueError(f"x0 must have shape ({model.n},) or (N, {model.n}), got {x0.shape}")
+    if plant not in ("step", "flow") or (plant == "flow" and model.dt is None):
+        raise ValueError(f"plant must be 'step' or 'flow' ('flow' for a model with dt), "
+                         f"got {plant!r}")
     nature = _nature(model, disturbance, seed, steps, len(x0.reshape(-1, model.n)))
-    batch = _run(model, controller, x0.reshape(-1, model.n), steps, nature)
+    batch = _run(model, controller, x0.reshape(-1, model.n), steps, nature,
+                 model.step if plant == "step" else model.flow)
     return batch[0] if x0.ndim == 1 else batch
 
 
@@ -149,9 +161,9 @@ def _in_box(W: np.ndarray, lo: np.ndarray, hi: np.ndarray, what: str) -> np.ndar
 
 
 def _run(model: Model, controller: Callable[[np.ndarray], np.ndarray], X: np.ndarray,
-         steps: int, nature: Callable[[int, np.ndarray, np.ndarray], np.ndarray]
-         ) -> BatchTrajectory:
-    """The closed loops of the starts X side by side."""
+         steps: int, nature: Callable[[int, np.ndarray, np.ndarray], np.ndarray],
+         plant: Callable[..., np.ndarray]) -> BatchTrajectory:
+    """The closed loops of the starts X side by side, each step by ``plant``."""
     N = len(X)
     states = np.full((steps + 1, N, model.n), np.nan)
     inputs = np.full((steps, N, model.m), np.nan)
@@ -181,7 +193,7 @@ def _run(model: Model, controller: Callable[[np.ndarray], np.ndarray], X: np.nda
         inputs[t, active] = u
         disturbances[t, active] = w
         rewards[t, active] = model.reward_at(x, u, w if model.p else None)
-        states[t + 1, active] = model.step(x, u, w if model.p else None)
+        states[t + 1, active] = plant(x, u, w if model.p else None)
         lengths[active] += 1
     return BatchTrajectory(states, inputs, rewards, lengths, goal, left, avoid,
                            disturbances if model.p else None)
