@@ -23,10 +23,8 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
-import functools  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
-from unittest import mock  # noqa: E402
 
 import numpy as np  # noqa: E402
 from doc_section import replace_section  # noqa: E402
@@ -46,9 +44,7 @@ HEADER = ("| model | integrator | substeps | rho | model CPU s | build CPU s | t
 def model(module: object, integrator: str) -> tuple[float, certq.Model]:
     """CPU seconds to build the bundled model with ``integrator``, and the model."""
     t0 = time.process_time()
-    with mock.patch.object(module, "Model", functools.partial(certq.Model,
-                                                                integrator=integrator)):
-        m = module.build()
+    m = module.build(integrator=integrator)
     return time.process_time() - t0, m
 
 

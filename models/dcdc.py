@@ -55,12 +55,14 @@ def modes(x: ca.SX) -> tuple[ca.SX, ca.SX]:
     return f1, f2
 
 
-def build(dt: float = 0.5, substeps: int = 5) -> Model:
+def build(dt: float = 0.5, substeps: int = 5, integrator: str = "rk4") -> Model:
     """The SCOTS DC-DC boost converter.
 
     Args:
         dt: sampling time tau (s), 0.5 in SCOTS.
         substeps: RK4 steps per sampling time, 5 in SCOTS.
+        integrator: ``"rk4"`` (the guarantees are about the RK4 map) or ``"validated"``
+            (about the ODE's exact solution), see :class:`certq.Model`.
     """
     x = ca.SX.sym("x", 2)
     u = ca.SX.sym("u", 1)
@@ -68,5 +70,5 @@ def build(dt: float = 0.5, substeps: int = 5) -> Model:
     rhs = (2 - u) * f1 + (u - 1) * f2
     return Model(x, u, rhs, state_bounds=STATE_BOUNDS, input_bounds=INPUT_BOUNDS,
                  reward=0.0, avoid=[AVOID], outside_value=-1.0, avoid_value=-1.0,
-                 dt=dt, substeps=substeps, name="dcdc",
+                 dt=dt, substeps=substeps, integrator=integrator, name="dcdc",
                  state_names=("i_l [p.u.]", "v_c [p.u.]"), input_names=("mode",))

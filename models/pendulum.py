@@ -30,7 +30,7 @@ from certq.model.model import Model
 def build(dt: float = 0.05, substeps: int = 4, gravity: float = 9.81, length: float = 1.0,
           mass: float = 1.0, damping: float = 0.1, max_torque: float = 2.0,
           max_speed: float = 8.0, goal_radius: float = 0.2,
-          steps_per_transition: int = 1, goal: bool = True) -> Model:
+          steps_per_transition: int = 1, goal: bool = True, integrator: str = "rk4") -> Model:
     """The damped pendulum.
 
     Args:
@@ -46,6 +46,8 @@ def build(dt: float = 0.05, substeps: int = 4, gravity: float = 9.81, length: fl
             :class:`certq.Model`.
         goal: False leaves the goal out, for a task that names its regions itself
             (``certq.reach_stay``: reach rest and stay there).
+        integrator: ``"rk4"`` (the guarantees are about the RK4 map) or ``"validated"``
+            (about the ODE's exact solution), see :class:`certq.Model`.
     """
     x = ca.SX.sym("x", 2)
     u = ca.SX.sym("u")
@@ -56,7 +58,7 @@ def build(dt: float = 0.05, substeps: int = 4, gravity: float = 9.81, length: fl
                  input_bounds=([-max_torque], [max_torque]),
                  reward=-(theta ** 2 + 0.1 * omega ** 2 + 0.01 * u ** 2),
                  goal=([-goal_radius, -goal_radius], [goal_radius, goal_radius]) if goal else None,
-                 dt=dt, substeps=substeps, name="pendulum",
+                 dt=dt, substeps=substeps, integrator=integrator, name="pendulum",
                  steps_per_transition=steps_per_transition,
                  state_names=("angle [rad]", "angular velocity [rad/s]"),
                  input_names=("torque [N m]",))

@@ -56,7 +56,7 @@ def planar_box(rect: tuple[float, float, float, float]) -> tuple[list[float], li
 
 
 def build(dt: float = 0.3, substeps: int = 10, disturbance: float = 0.0,
-          goal: bool = True) -> Model:
+          goal: bool = True, integrator: str = "rk4") -> Model:
     """The SCOTS vehicle.
 
     Args:
@@ -67,6 +67,8 @@ def build(dt: float = 0.3, substeps: int = 10, disturbance: float = 0.0,
             example has none; 0.05 is the disturbed variant of docs/results.md).
         goal: False leaves the target out, for a task that names regions itself
             (``certq.product_game``; ``TARGET`` and ``planar_box`` give its box).
+        integrator: ``"rk4"`` (the guarantees are about the RK4 map) or ``"validated"``
+            (about the ODE's exact solution), see :class:`certq.Model`.
     """
     if isinstance(disturbance, bool) or not isinstance(disturbance, (int, float)) \
             or not 0 <= disturbance < float("inf"):
@@ -86,7 +88,8 @@ def build(dt: float = 0.3, substeps: int = 10, disturbance: float = 0.0,
     return Model(x, u, rhs, state_bounds=STATE_BOUNDS, input_bounds=INPUT_BOUNDS,
                  reward=-1.0, goal=planar_box(TARGET) if goal else None,
                  avoid=[planar_box(h) for h in OBSTACLES],
-                 dt=dt, substeps=substeps, name="scots_vehicle",
+                 dt=dt, substeps=substeps, integrator=integrator,
+                 name="scots_vehicle",
                  state_names=("x [m]", "y [m]", "heading [rad]"),
                  input_names=("speed [m/s]", "steering [rad]"), **disturbed)
 

@@ -30,7 +30,7 @@ Rectangle = tuple[tuple[float, float], tuple[float, float]]
 def build(dt: float = 0.3, substeps: int = 4, lf: float = 0.5, lr: float = 0.5,
           max_speed: float = 1.0, max_steer: float = 0.5,
           goal: Rectangle = ((8.5, 8.5), (9.5, 9.5)),
-          obstacle: Rectangle = ((4.0, 0.0), (5.0, 6.0))) -> Model:
+          obstacle: Rectangle = ((4.0, 0.0), (5.0, 6.0)), integrator: str = "rk4") -> Model:
     """The kinematic bicycle.
 
     Args:
@@ -39,6 +39,8 @@ def build(dt: float = 0.3, substeps: int = 4, lf: float = 0.5, lr: float = 0.5,
         max_speed: speeds range over [-max_speed, max_speed] (m/s).
         max_steer: steering angles range over [-max_steer, max_steer] (rad, below pi/2).
         goal, obstacle: ((x_lo, y_lo), (x_hi, y_hi)) rectangles in the plane.
+        integrator: ``"rk4"`` (the guarantees are about the RK4 map) or ``"validated"``
+            (about the ODE's exact solution), see :class:`certq.Model`.
     """
     x = ca.SX.sym("x", 3)
     u = ca.SX.sym("u", 2)
@@ -55,6 +57,6 @@ def build(dt: float = 0.3, substeps: int = 4, lf: float = 0.5, lr: float = 0.5,
                  reward=-1.0,
                  goal=([gx_lo, gy_lo, -math.pi], [gx_hi, gy_hi, math.pi]),
                  avoid=[([ox_lo, oy_lo, -math.pi], [ox_hi, oy_hi, math.pi])],
-                 dt=dt, substeps=substeps, name="unicycle",
+                 dt=dt, substeps=substeps, integrator=integrator, name="unicycle",
                  state_names=("x [m]", "y [m]", "heading [rad]"),
                  input_names=("speed [m/s]", "steering [rad]"))

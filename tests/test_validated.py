@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import functools
 from typing import Callable
-from unittest import mock
 
 import casadi as ca
 import mpmath
@@ -36,8 +35,7 @@ MpRhs = Callable[[list, list, list], list]
 
 def build_validated(module: object, **options: object) -> Model:
     """A bundled model exactly as its ``build`` makes it, with integrator="validated"."""
-    with mock.patch.object(module, "Model", functools.partial(Model, integrator="validated")):
-        return module.build(**options)
+    return module.build(integrator="validated", **options)
 
 
 def _mp_pendulum(y: list, u: list, w: list) -> list:

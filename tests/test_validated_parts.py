@@ -159,3 +159,24 @@ def test_flow_is_nan_where_the_solution_does_not_last_the_period() -> None:
     m = Model(x, u, x ** 2 + 0 * u, ([-1.0], [3.0]), ([0.0], [0.0]), dt=1.0)
     Y = m.flow([[2.5], [-0.5]], [[0.0], [0.0]])
     assert np.isnan(Y[0, 0]) and np.isclose(Y[1, 0], -0.5 / 1.5, rtol=1e-10)
+
+
+def test_the_certificate_says_which_map_it_is_about() -> None:
+    """'validated': a guarantee about the ODE's solution, with rho; 'rk4': a note that it is
+    about the RK4 map; the JSON names the integrator; a user's w stays a disturbance."""
+    x, u, w = ca.SX.sym("x", 2), ca.SX.sym("u"), ca.SX.sym("w")
+    rhs = ca.vertcat(x[1], -x[0] - x[1] + u + w)
+    for integrator in ("rk4", "validated"):
+        model = certq.Model(x, u, rhs, ([-1, -1], [1, 1]), ([-1], [1]), dt=0.1, w=w,
+                            disturbance_bounds=([-0.01], [0.01]), integrator=integrator,
+                            goal=([-0.1, -0.1], [0.1, 0.1]))
+        cert = certq.certify(model, cells=[40, 40])
+        said = " ".join(" ".join(cert.conditions + cert.notes).split())
+        assert cert.to_dict()["abstraction"]["integrator"] == integrator
+        assert "Disturbances: every guarantee holds whatever disturbance w in [[-0.01], [0.01]]" \
+            in said
+        if integrator == "validated":
+            assert "about the ODE's exact solution" in " ".join(cert.conditions)
+            assert f"{model.integration_error[1]:.3g}" in said
+        else:
+            assert "about the RK4 map of the ODE" in " ".join(cert.notes)

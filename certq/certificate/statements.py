@@ -31,7 +31,7 @@ def statements(c: Certificate) -> tuple[list[str], list[str]]:
     said = [*_learning(c), *_value_bounds(c), *_reach(c), *_start(c), *_steps_reading(c),
             *_safety(c), *_safe_start(c), *_apriori(c),
             *_infinite_constants(c), *_paper_bound(c), *_lmi(c), *_inputs(c),
-            *_disturbances(c)]
+            *_the_map(c), *_disturbances(c)]
     return ([s.text for s in said if s.kind == "condition"],
             [s.text for s in said if s.kind == "note"])
 
@@ -187,7 +187,7 @@ def _safety(c: Certificate) -> list[Statement]:
     if not winning.any():
         return _note("Safety: no cell is certified safe; a finer grid or another input set may "
                      "certify some.")
-    disturbed = ", whatever the disturbances do" if c.model.p else ""
+    disturbed = ", whatever the disturbances do" if _own_disturbances(c.model).size else ""
     k = c.model.steps_per_transition
     macro = "" if k == 1 else f" (checked every {k} steps of the model's map)"
     return _condition(
@@ -286,15 +286,41 @@ def _inputs(c: Certificate) -> list[Statement]:
                  f"apply only these values.")
 
 
-def _disturbances(c: Certificate) -> list[Statement]:
-    """With disturbances, what the tables and the reach steps are about."""
+def _the_map(c: Certificate) -> list[Statement]:
+    """What a continuous-time model's guarantees are about: the ODE or its RK4 map."""
     model = c.model
-    if not model.p:
+    if model.integrator == "validated":
+        rho = ", ".join(f"{r:.3g}" for r in model.integration_error)
+        return _condition(
+            f"The map: every guarantee is about the ODE's exact solution over each period of "
+            f"{model.dt:g} s (RK4 in {model.substeps} substeps plus a proven bound of its "
+            f"error, ({rho}) per state, enclosed as a disturbance; docs/theory.md, section 14).")
+    if model.integrator == "rk4":
+        return _note(
+            f"The map: every guarantee is about the RK4 map of the ODE ({model.substeps} "
+            f"substeps over each period of {model.dt:g} s), not about the ODE itself; "
+            f"Model(..., integrator='validated') certifies the ODE's solution.")
+    return []
+
+
+def _own_disturbances(model) -> np.ndarray:
+    """The columns of w that are the model's own disturbances (not a validated model's
+    integration error)."""
+    return np.setdiff1d(np.arange(model.p), model.integration_error_columns)
+
+
+def _disturbances(c: Certificate) -> list[Statement]:
+    """With disturbances, what the tables and the reach steps are about (the integration
+    error of a validated model is said by _the_map)."""
+    model = c.model
+    own = _own_disturbances(model)
+    if not own.size:
         return []
-    lo, hi = (b.tolist() for b in model.disturbance_bounds)
+    lo, hi = (b[own].tolist() for b in model.disturbance_bounds)
+    names = [model.disturbance_names[i] for i in own]
     return _condition(
         f"Disturbances: every guarantee holds whatever disturbance w in [{lo}, {hi}] "
-        f"({', '.join(model.disturbance_names)}) occurs at each step, chosen by an adversary "
+        f"({', '.join(names)}) occurs at each step, chosen by an adversary "
         f"who may see the state and the input. q_low bounds from below the robust Q-value "
         f"(the worst case over the disturbances) and q_high bounds from above the best case; "
         f"the reach steps hold for every disturbance sequence.")
