@@ -554,3 +554,25 @@ def test_the_gym_policy_keeps_the_automaton_state_between_steps(glider) -> None:
                 break
             assert np.array_equal(policy(x), u) and policy.memory == q
             x = model.step(x[None], u[None])[0]
+
+
+def test_simulate_runs_a_task_controller_with_its_memory(glider) -> None:
+    """certq.simulate reads each state into the automaton: a co-safe run stops when it
+    accepts, within its certified steps; a patrol runs on, lapping; memory is recorded."""
+    model, task = glider
+    worst, _ = task.from_start(np.arange(task.abstraction.n_cells))
+    cells = np.flatnonzero(np.isfinite(worst) & (worst > 0))[::50]
+    lo, hi = task.abstraction.grid.cell_bounds(cells)
+    X = (lo + hi) / 2
+    runs = certq.simulate(model, task.controller(), X, steps=int(worst[cells].max()))
+    assert runs.reached_goal.all() and np.all(runs.lengths <= worst[cells])
+    last = runs.memory[runs.lengths, np.arange(len(X))]
+    assert np.all(task.automaton.accepting[last])
+    one = runs[0]
+    assert one.memory.shape == (one.inputs.shape[0] + 1,) and one.reached_goal
+    patrol = recurrence(task.abstraction, Automaton.patrol(["A", "B"]), REGIONS_2)
+    won = np.flatnonzero(patrol.winning)[:20]
+    lo, hi = patrol.abstraction.grid.cell_bounds(won)
+    laps = certq.simulate(model, patrol.controller(), (lo + hi) / 2, steps=300)
+    assert np.all(laps.lengths == 300) and not laps.reached_goal.any()
+    assert np.all((laps.memory == patrol.automaton.states.index("lap")).sum(axis=0) >= 2)

@@ -9,6 +9,11 @@ box or not a real point (stop, ``left_box``); otherwise the controller's input i
 with the step's disturbance for a disturbed model (the box's centre unless ``disturbance`` says
 otherwise). A run also stops after ``steps`` inputs. Many starts run together, vectorised over
 the batch.
+
+A task's controller with memory (:class:`certq.solution.TaskController`) reads each state
+before its input, from the automaton's initial state at the start; the runs record the
+automaton's states (``memory``), and a co-safe task's run stops, ``reached_goal``, when the
+automaton accepts (a reach-and-stay or recurrence task's runs go on for ``steps``).
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ class Trajectory:
     left_box: bool
     entered_avoid: bool
     disturbances: np.ndarray | None = None  # (T, p) the w of each step
+    memory: np.ndarray | None = None  # (T + 1,) a task controller's automaton states
 
 
 @dataclass(frozen=True)
@@ -48,6 +54,7 @@ class BatchTrajectory:
     left_box: np.ndarray
     entered_avoid: np.ndarray
     disturbances: np.ndarray | None = None  # (steps, N, p)
+    memory: np.ndarray | None = None  # (steps + 1, N) automaton states, -1 once stopped
 
     @property
     def steps_to_goal(self) -> np.ndarray:
@@ -69,7 +76,8 @@ class BatchTrajectory:
                           self.rewards[:t, i].copy(), reached, t if reached else None,
                           bool(self.left_box[i]), bool(self.entered_avoid[i]),
                           None if self.disturbances is None
-                          else self.disturbances[:t, i].copy())
+                          else self.disturbances[:t, i].copy(),
+                          None if self.memory is None else self.memory[:t + 1, i].copy())
 
 
 Disturbance = Union[None, str, np.ndarray, Callable[[int, np.ndarray], np.ndarray]]
@@ -165,6 +173,10 @@ def _run(model: Model, controller: Callable[[np.ndarray], np.ndarray], X: np.nda
          plant: Callable[..., np.ndarray]) -> BatchTrajectory:
     """The closed loops of the starts X side by side, each step by ``plant``."""
     N = len(X)
+    automaton = getattr(controller, "automaton", None)
+    memory = None if automaton is None else np.full((steps + 1, N), -1, np.int64)
+    q = None if automaton is None else np.full(N, automaton.initial, np.int64)
+    ends = automaton is not None and controller.solution.objective == "co-safe"
     states = np.full((steps + 1, N, model.n), np.nan)
     inputs = np.full((steps, N, model.m), np.nan)
     disturbances = np.full((steps, N, model.p), np.nan)
@@ -186,9 +198,16 @@ def _run(model: Model, controller: Callable[[np.ndarray], np.ndarray], X: np.nda
         left[active[out]] = True
         keep = ~(hit_avoid | hit_goal | out)
         active, x = active[keep], x[keep]
+        if memory is not None and active.size:  # the automaton reads the state
+            u, q[active] = controller(x, q[active])
+            memory[t, active] = q[active]
+            done = automaton.accepting[q[active]] & ends
+            goal[active[done]] = True
+            active, x, u = active[~done], x[~done], u[~done]
         if t == steps or active.size == 0:
             break
-        u = np.asarray(controller(x), float).reshape(len(x), model.m)
+        if memory is None:
+            u = np.asarray(controller(x), float).reshape(len(x), model.m)
         w = nature(t, active, x)
         inputs[t, active] = u
         disturbances[t, active] = w
@@ -196,4 +215,4 @@ def _run(model: Model, controller: Callable[[np.ndarray], np.ndarray], X: np.nda
         states[t + 1, active] = plant(x, u, w if model.p else None)
         lengths[active] += 1
     return BatchTrajectory(states, inputs, rewards, lengths, goal, left, avoid,
-                           disturbances if model.p else None)
+                           disturbances if model.p else None, memory)
