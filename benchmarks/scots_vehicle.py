@@ -9,7 +9,8 @@ domain under the certified ``"low"`` controller (at least SCOTS's 48,018 cells, 
 cells among them), build plus solve at most half of SCOTS's and the solve at most SCOTS's.
 SCOTS runs side by side, between certq's runs, when ``CERTQ_SCOTS_BUILD`` names the directory
 of its binaries (``benchmarks/scots_side.py``); else the quiet-machine figures of issue 16
-stand in, and the output says so. Then the same build and solve in fresh processes (imports,
+stand in, and the output says so. Each step of the games' solve is also timed alone, beside
+SCOTS's synthesis. Then the same build and solve in fresh processes (imports,
 kernel loading and first-touch page faults included; the compiled kernels come from the
 cache), wall and CPU.
 
@@ -39,6 +40,8 @@ from certq.models.scots_vehicle import CELLS, INPUT_VALUES, kept_transitions  # 
 
 import certq  # noqa: E402
 from certq.certificate.reach import reach_steps  # noqa: E402
+from certq.solution import Backup  # noqa: E402
+from certq.solvers import games  # noqa: E402
 
 GAMMA = 0.99
 TARGET_S = 3.0  # issue 7
@@ -81,7 +84,30 @@ def in_process(model: certq.Model, method: str, repeats: int, scots: list) -> di
     return {"method": method, "build": min(builds), "solve": min(solves),
             "total": min(b + s for b, s in zip(builds, solves)),
             "transitions": abst.n_transitions, "kept": kept_transitions(abst),
-            "winning": int(winning.sum()), "mask": winning, "solver": sol.solver}
+            "winning": int(winning.sum()), "mask": winning, "solver": sol.solver,
+            "parts": solve_parts(abst, repeats)}
+
+
+def solve_parts(abst: certq.Abstraction, repeats: int) -> dict:
+    """Least CPU seconds of each step of the games' solve (certq/solvers/games.py), run one
+    by one as ``solve_game`` runs them: the relation read backwards, the worst-case and the
+    best-case game, the tables from the steps, and the residual sweep."""
+    backup = Backup(abst, GAMMA)
+    best: dict[str, float] = {}
+    for _ in range(repeats):
+        times = {}
+        times["relation read backwards"], rev = cpu(lambda: games.Reverse(
+            abst.indptr, abst.indices, abst.n_cells, abst.n_inputs))
+        times["worst-case game"], (low, _) = cpu(lambda: games.worst_case(abst, rev))
+        times["best-case game"], (high, _) = cpu(lambda: games._best_case(abst, rev))
+        top = int(max(low.max(), high.max(), 0))
+        value = np.append(games.steps_value(np.arange(top + 1), -1.0, GAMMA),
+                          backup.terminal.v_out)
+        times["tables and values"], out = cpu(lambda: games.tables(backup, low, high, value))
+        times["residual sweep"], _ = cpu(lambda: games._residuals(backup, out[0], out[1],
+                                                                   out[2:]))
+        best = {k: min(v, best.get(k, v)) for k, v in times.items()}
+    return best
 
 
 def reference(scots: list) -> dict:
@@ -129,6 +155,10 @@ def section(rows: list[dict], ref: dict, fresh_runs: list[list[float]], repeats:
            and best["winning"] >= SCOTS["winning"])
     ratio = best["total"] / ref["total"]
     ok16 = ratio <= RATIO and best["solve"] <= ref["solve"] and not lacks
+    other = rows[-1]
+    same = "as many as with `jacobian`" if (other["transitions"], other["winning"]) == \
+        (best["transitions"], best["winning"]) else "not those of `jacobian`"
+    parts = "\n".join(f"| {k} | {v:.3f} |" for k, v in best["parts"].items())
     source = ("SCOTS measured in the same run (`CERTQ_SCOTS_BUILD`, its own CPU-clock timing of "
               "abstraction and synthesis)" if ref["measured"] else
               "SCOTS **not measured here**: the quiet-machine figures of issue 16")
@@ -156,6 +186,21 @@ transitions, a winning domain of at least SCOTS's: **{'met' if ok7 else 'not met
 Issue 16 asks for build plus solve at most {RATIO} of SCOTS's, the solve at most SCOTS's and
 SCOTS's winning cells among certq's: **{'met' if ok16 else 'not met'}** (build plus solve
 {ratio:.2f} of SCOTS's, solve {best['solve'] / ref['solve']:.1f} times SCOTS's; {contain}).
+With `{other['method']}` ({other['transitions']:,} stored transitions and {other['winning']:,}
+winning cells, {same}), build plus solve is {other['total'] / ref['total']:.2f} of SCOTS's.
+
+Where the solve goes (`jacobian`'s abstraction, each step of `solve_game` run alone, least
+of {repeats}), beside SCOTS's synthesis, one game on the predecessor lists its abstraction
+stored:
+
+| step | CPU s |
+|---|---:|
+{parts}
+| SCOTS v0.2, synthesis | {ref['solve']:.3f} |
+
+The relation read backwards and the residual sweep each pass over all
+{best['transitions']:,} stored transitions, and the two games walk the reversed relation;
+SCOTS builds its predecessor lists during its abstraction and solves one game.
 
 In {len(fresh_runs)} fresh processes (`python -c`: imports, model, build, solve; kernels loaded
 from the cache), build plus solve took {min(walls):.2f} to {max(walls):.2f} s wall and
@@ -183,6 +228,8 @@ def main() -> None:
     print(f"SCOTS     build {ref['build']:.2f} s, solve {ref['solve']:.3f} s, total "
           f"{ref['total']:.2f} s ({how}); {ref['winning']:,} winning cells")
     best = rows[0]
+    print("solve steps (jacobian): " + ", ".join(f"{k} {v:.3f} s"
+                                                 for k, v in best["parts"].items()))
     print(f"ratio certq / SCOTS (jacobian): build {best['build'] / ref['build']:.2f}, solve "
           f"{best['solve'] / ref['solve']:.2f}, total {best['total'] / ref['total']:.2f} "
           f"(target <= {RATIO}, solve <= 1)")

@@ -18,11 +18,14 @@ compiled here by ``certq.native.load`` from this script's own C source.
   transition, both tables), against the plain loop's (one gather and one minimum per
   transition); issue 16 asks for a ratio of at least 0.5.
 * SCOTS's vehicle (``certq.models.scots_vehicle``: 91,035 cells x 49 input values,
-  ``interval``): ``solve(abst, 0.99)``, compiled and numpy.
+  ``interval``): ``solve(abst, 0.99)``, compiled and numpy, beside SCOTS's synthesis: run in
+  this process's turn when ``CERTQ_SCOTS_BUILD`` names its binaries
+  (``benchmarks/scots_side.py``), else the figure of a quiet machine recorded in issue 16.
 
 Run from the repository root (replaces the "Solving" section of docs/benchmarks.md):
 
-    OMP_NUM_THREADS=1 PYTHONPATH=. python benchmarks/solve_speed.py
+    OMP_NUM_THREADS=1 CERTQ_SCOTS_BUILD=/tmp/scots-build PYTHONPATH=. \\
+        python benchmarks/solve_speed.py
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ from typing import Callable
 from unittest import mock
 
 import numpy as np
+import scots_side
 from doc_section import replace_section
 from certq.models.scots_vehicle import CELLS as VEHICLE_CELLS
 from certq.models.scots_vehicle import INPUT_VALUES as VEHICLE_INPUTS
@@ -55,7 +59,7 @@ GAMMAS = (0.95, 0.99)
 VEHICLE_GAMMA = 0.99
 TOL = 1e-9
 TARGET_SECONDS = 1.0
-VEHICLE_TARGET, SCOTS_SOLVE = 0.164, 0.164  # CPU s of the solve: SCOTS's, quiet machine
+SCOTS_SOLVE = 0.164  # CPU s of SCOTS's synthesis, recorded on a quiet machine (issue 16)
 DISCOUNTED = ("van_der_pol", "pendulum")
 DISCOUNTED_GAMMA, DISCOUNTED_TARGET = 0.99, 2.0
 TARGET_RATIO = 0.5
@@ -228,7 +232,11 @@ def vehicle_lines(repeats: int, numpy_repeats: int) -> list[str]:
     t_build = time.process_time() - c0
     t_fast, t_numpy, sol = game_both_ways(abst, VEHICLE_GAMMA, repeats, numpy_repeats)
     winning = int(np.sum(sol.history["steps_low"] >= 0))
-    met = "met" if t_fast <= VEHICLE_TARGET else "**not met**"  # issue 16: SCOTS's solve
+    scots, label = SCOTS_SOLVE, "recorded on a quiet machine"
+    if scots_side.binary("vehicle") is not None:  # CERTQ_SCOTS_BUILD: SCOTS in this run
+        scots, label = scots_side.least(scots_side.binary("vehicle"), 3)["solve"], \
+            "measured in this run, least of 3"
+    met = "met" if t_fast <= scots else "**not met**"  # issue 16: at most SCOTS's solve
     return [
         f"SCOTS's vehicle (`scots_vehicle`, {abst.n_cells:,} cells x {abst.n_inputs} input "
         f"values, `interval`, {abst.n_transitions:,} stored transitions), "
@@ -240,11 +248,11 @@ def vehicle_lines(repeats: int, numpy_repeats: int) -> list[str]:
         "|---|---:|",
         f"| compiled (`certq/native/solve_kernel.c`) | {t_fast:.3f} |",
         f"| numpy (`CERTQ_NATIVE=0`), the baseline | {t_numpy:.2f} |",
-        f"| SCOTS v0.2 (recorded on a quiet machine) | {SCOTS_SOLVE:.3f} |",
+        f"| SCOTS v0.2, its synthesis ({label}) | {scots:.3f} |",
         "",
         f"Both paths return identical solutions (tables, residuals, steps). Target: at most "
-        f"{VEHICLE_TARGET:g} s CPU for the solve, {met}; {t_numpy / t_fast:.1f} times faster "
-        f"than the numpy path, {t_fast / SCOTS_SOLVE:.1f} times SCOTS's time. The build of "
+        f"SCOTS's {scots:.3f} s CPU for the solve, {met}; {t_numpy / t_fast:.1f} times faster "
+        f"than the numpy path, {t_fast / scots:.1f} times SCOTS's time. The build of "
         f"this abstraction took {t_build:.2f} s CPU in the same process (one build, not a "
         f"minimum: `benchmarks/abstraction_speed.py` and docs/scaling.md time builds).",
     ]
@@ -260,7 +268,8 @@ def section(repeats: int, vi_repeats: int, vehicle_repeats: int, numpy_repeats: 
         "Command (one thread):",
         "",
         "```bash",
-        "OMP_NUM_THREADS=1 PYTHONPATH=. python benchmarks/solve_speed.py",
+        "OMP_NUM_THREADS=1 CERTQ_SCOTS_BUILD=/tmp/scots-build PYTHONPATH=. \\",
+        "    python benchmarks/solve_speed.py",
         "```",
         "",
         f"CPU seconds of this single-threaded process (the machine is shared), the minimum of "

@@ -136,9 +136,9 @@ def test_game_steps_give_the_values(avoid_abst):
 
 @pytest.mark.parametrize("name", ["paper_abst", "goal_avoid_abst"])
 def test_worst_case_steps_are_the_low_controllers_reach_times(name, request):
-    """Cross-check with certq.certificate.reach, the worst-case layering on the closed loop of the "low"
-    controller alone (one input per cell, not all of them): that controller attains the
-    worst-case game's time in every cell."""
+    """Cross-check with certq.certificate.reach, the worst-case layering on the closed loop of
+    the "low" controller alone (one input per cell, not all of them): that controller attains
+    the worst-case game's time in every cell."""
     from certq.certificate.reach import reach_steps
 
     abst = request.getfixturevalue(name)
@@ -325,9 +325,10 @@ def _edited(abst, kind: str):
 
 
 @pytest.mark.parametrize("kind", ["dead", "zero", "infinite"])
-def test_native_residuals_are_backup_residuals(kind, avoid_abst, native):
-    """The compiled sweep against Backup.residuals on the first iterates of value iteration,
-    and on tables with a NaN entry (the games' tables: above)."""
+def test_native_residuals_are_backup_residuals(kind, avoid_abst, native, monkeypatch):
+    """The games' residuals by the compiled sweep against Backup.residuals by numpy on the
+    first iterates of value iteration, and on tables with a NaN entry (the games' tables:
+    above)."""
     backup = Backup(_edited(avoid_abst, kind), 0.9)
     tables = [backup.initial(0.0 if kind == "zero" else -2.0)]
     for _ in range(3):
@@ -335,8 +336,9 @@ def test_native_residuals_are_backup_residuals(kind, avoid_abst, native):
     nan_low, nan_high = (q.copy() for q in tables[-1])
     nan_low[3, 1] = nan_high[4, 2] = np.nan
     for q_low, q_high in [*tables, (nan_low, nan_high)]:
-        np.testing.assert_array_equal(game_module._residuals(backup, q_low, q_high),
-                                      backup.residuals(q_low, q_high))
+        np.testing.assert_array_equal(
+            game_module._residuals(backup, q_low, q_high),
+            _numpy_path(monkeypatch, lambda: backup.residuals(q_low, q_high)))
 
 
 def test_game_without_a_goal():

@@ -13,7 +13,7 @@ order; the cells along each axis are found by the same kernel file, or by ``Grid
 from __future__ import annotations
 
 import ctypes
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -32,6 +32,10 @@ class Ranges:
     n_in: np.ndarray
     outside: np.ndarray
     goal: np.ndarray
+    # first and span as (dim, m) int64 arrays whose rows they are, where the compiled search
+    # made them so: write_ids passes them on without stacking a copy of each slab
+    packed: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False,
+                                                         compare=False)
 
     @property
     def counts(self) -> np.ndarray:
@@ -115,7 +119,8 @@ def _compiled_ranges(lib: ctypes.CDLL, grid: Grid, state: tuple, goal: tuple | N
     c = [a.ctypes for a in arrays]
     lib.ranges(m, dim, *pointers, *c[:4], int(goal is not None), *c[4:], first.ctypes,
                span.ctypes, n_in.ctypes, out.ctypes, reach.ctypes)
-    return Ranges(list(first), list(span), n_in, out.view(bool), reach.view(bool))
+    return Ranges(list(first), list(span), n_in, out.view(bool), reach.view(bool),
+                  (first, span))
 
 
 def write_ids(grid: Grid, ranges: Ranges, starts: np.ndarray, indices: np.ndarray) -> None:
@@ -124,8 +129,9 @@ def write_ids(grid: Grid, ranges: Ranges, starts: np.ndarray, indices: np.ndarra
     if lib is None or grid.dim > 16:
         _write_numpy(grid, ranges, starts, indices)
         return
-    first = np.ascontiguousarray(np.stack(ranges.first).astype(np.int64, copy=False))
-    span = np.ascontiguousarray(np.stack(ranges.span).astype(np.int64, copy=False))
+    first, span = ranges.packed or (
+        np.ascontiguousarray(np.stack(rows).astype(np.int64, copy=False))
+        for rows in (ranges.first, ranges.span))
     n_in = np.ascontiguousarray(ranges.n_in, np.int64)
     out = np.ascontiguousarray(ranges.outside, np.uint8)
     goal = np.ascontiguousarray(ranges.goal, np.uint8)

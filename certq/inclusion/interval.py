@@ -68,14 +68,42 @@ class Flags:
 
 def down(x: Array) -> Array:
     """The next float below ``x``: one ulp of outward rounding for a lower bound."""
-    with np.errstate(over="ignore"):  # below -MAX is -inf, the right lower bound
-        return np.nextafter(x, -INF)
+    return _next(x, -1)
 
 
 def up(x: Array) -> Array:
     """The next float above ``x``."""
-    with np.errstate(over="ignore"):
-        return np.nextafter(x, INF)
+    return _next(x, 1)
+
+
+_TINY = np.nextafter(0.0, 1.0)  # the least subnormal
+
+
+def _next(x: Array, toward: int) -> Array:
+    """``np.nextafter(x, toward * inf)``, bit for bit, as one step of the bit pattern: several
+    times faster than numpy's loop, which calls the C library once per element (the build's
+    roundings spent more time there than in the rest of the rounding). As integers, the
+    patterns of the positive floats increase with them and those of the negative ones
+    decrease, so the step is +1 or -1 by sign and direction; beyond -MAX (MAX) it gives -inf
+    (inf), the right bound. Zeros go to the least subnormal of the direction's sign; the
+    infinity of the direction and NaN stay. Other dtypes go to np.nextafter."""
+    x = np.asarray(x)
+    if x.dtype != np.float64:
+        with np.errstate(over="ignore"):
+            return np.nextafter(x, toward * INF)
+    flat = x.reshape(-1)  # arrays even for a 0-d x: numpy scalars would warn on wrapping
+    bits = flat.view(np.int64)
+    step = bits >> 63  # 0 for a clear sign bit, -1 for a set one
+    step *= 2 * toward
+    step += toward  # +-1: away from zero or towards it
+    step += bits  # -0.0 wraps here, and is set right below
+    out = step.view(np.float64)
+    odd = ~(flat < INF) if toward > 0 else ~(flat > -INF)  # NaN, or the infinity itself
+    odd |= flat == 0
+    if odd.any():
+        out = np.where(flat == 0, toward * _TINY, np.where(odd, flat, out))
+    out = out.reshape(x.shape)
+    return out[()] if out.ndim == 0 else out
 
 
 def widen_down(x: Array, ulps: float) -> Array:

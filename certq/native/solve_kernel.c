@@ -223,6 +223,33 @@ void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *pa
     }
 }
 
+/* The two tables of the time-to-goal games from their steps, and their cells' values (solve_game
+ * in certq/solvers/games.py): q[p] = 0 where the cell of pair p is at the goal (at_low, at_high),
+ * else value[steps[p]], and the last of the n_value values where steps[p] is -1; v[c] = max over
+ * the inputs of q (Backup.values; no q is NaN), then OUTSIDE and GOAL (pseudo). */
+void game_tables(int64_t n_cells, int64_t n_in, const int32_t *low_steps,
+                 const int32_t *high_steps, const double *value, int64_t n_value,
+                 const uint8_t *at_low, const uint8_t *at_high, const double *pseudo,
+                 double *q_low, double *q_high, double *v_low, double *v_high) {
+    const double never = value[n_value - 1];
+    for (int64_t c = 0, p = 0; c < n_cells; c++) {
+        double top_low = 0.0, top_high = 0.0;
+        for (int64_t a = 0; a < n_in; a++, p++) {
+            const int32_t sl = low_steps[p], sh = high_steps[p];
+            const double l = at_low[c] ? 0.0 : sl < 0 ? never : value[sl];
+            const double h = at_high[c] ? 0.0 : sh < 0 ? never : value[sh];
+            q_low[p] = l;
+            q_high[p] = h;
+            top_low = a == 0 || l > top_low ? l : top_low;
+            top_high = a == 0 || h > top_high ? h : top_high;
+        }
+        v_low[c] = top_low;
+        v_high[c] = top_high;
+    }
+    v_low[n_cells] = v_high[n_cells] = pseudo[0];
+    v_low[n_cells + 1] = v_high[n_cells + 1] = pseudo[1];
+}
+
 /* bellman.max_change: fold |a - b| (0 where a == b, so equal infinities too; NaN where
  * either is NaN) into the running maximum *m, a NaN staying as in np.max. */
 static inline void fold_change(double a, double b, double *m) {

@@ -94,32 +94,42 @@ void ranges(int64_t m, int64_t dim, const double *const *lo, const double *const
     }
 }
 
-/* The successor ids of a slab. Pair p's successors are the cells of the box first[k][p] .. first[k][p] + span[k][p] - 1
- * (k over the state dimensions, dim <= 16) in C order when count[p] > 0, then OUTSIDE
- * (n_cells) if out[p], then GOAL (n_cells + 1) if goal[p], written from indices[start[p]]: the
- * same entries, in the same order, as the numpy expansion.
+/* The successor ids of a slab. Pair p's successors are the cells of the box
+ * first[k][p] .. first[k][p] + span[k][p] - 1 (k over the state dimensions, dim <= 16) in C
+ * order when count[p] > 0, then OUTSIDE (n_cells) if out[p], then GOAL (n_cells + 1) if
+ * goal[p], written from indices[start[p]]: the same entries, in the same order, as the numpy
+ * expansion.
  */
 void expand(int64_t n_pairs, int64_t dim, const int64_t *shape, const int64_t *first,
             const int64_t *span, const int64_t *count, const uint8_t *out, const uint8_t *goal,
             const int64_t *start, int32_t *indices, int64_t n_cells) {
-    int64_t stride[16], idx[16];
+    int64_t stride[16], idx[16], sp[16];
     stride[dim - 1] = 1;
     for (int64_t k = dim - 2; k >= 0; k--) stride[k] = stride[k + 1] * shape[k + 1];
+    const int64_t last = dim - 1;
     for (int64_t p = 0; p < n_pairs; p++) {
         int32_t *w = indices + start[p];
         if (count[p] > 0) {
-            int64_t base = 0;
+            /* b: the id of the first cell of the current run along the last axis; an odometer
+             * over the other axes moves it by their strides */
+            int64_t b = 0;
             for (int64_t k = 0; k < dim; k++) {
-                base += first[k * n_pairs + p] * stride[k];
+                b += first[k * n_pairs + p] * stride[k];
+                sp[k] = span[k * n_pairs + p];
                 idx[k] = 0;
             }
-            int64_t last = dim - 1, inner = span[last * n_pairs + p];
+            const int32_t inner = (int32_t)sp[last];
             for (;;) {
-                int64_t b = base;
-                for (int64_t k = 0; k < last; k++) b += idx[k] * stride[k];
-                for (int64_t i = 0; i < inner; i++) *w++ = (int32_t)(b + i);
+                const int32_t id = (int32_t)b;
+                for (int32_t i = 0; i < inner; i++) w[i] = id + i;
+                w += inner;
                 int64_t k = last - 1;
-                while (k >= 0 && ++idx[k] == span[k * n_pairs + p]) idx[k--] = 0;
+                for (; k >= 0; k--) {
+                    b += stride[k];
+                    if (++idx[k] < sp[k]) break;
+                    b -= sp[k] * stride[k];
+                    idx[k] = 0;
+                }
                 if (k < 0) break;
             }
         }

@@ -12,8 +12,10 @@ games (``solve(..., solver="game")``), solved as SCOTS does, without iterating t
 OUTSIDE never resolves, GOAL is resolved at step 0. Both run backwards over the relation read
 backwards (the predecessor pairs of each successor), layer by layer: in C by
 ``solve_kernel.c`` where a compiler is found (:mod:`certq.native`), else vectorised per layer
-in numpy. Both paths give identical tables; the residuals are one sweep of
-:meth:`certq.solution.bellman.Backup.residuals` (compiled in the same kernel, or numpy).
+in numpy. Both paths give identical tables; the tables and their cells' values come from the
+steps in one pass (:func:`tables`), and the residuals are those of
+:meth:`certq.solution.bellman.Backup.residuals`: one sweep from those values (compiled in the
+same kernel, or numpy).
 """
 
 from __future__ import annotations
@@ -90,7 +92,7 @@ class Reverse:
     """
 
     RECORD_ENTRIES = 6
-    SAMPLE_BLOCKS = 4096
+    SAMPLE_BLOCKS = 512
 
     def __init__(self, indptr: np.ndarray, indices: np.ndarray, n_cells: int, n_in: int,
                  layout: str | None = None) -> None:
@@ -239,9 +241,39 @@ def _best_case(abst: Abstraction, rev: Reverse) -> tuple[np.ndarray, np.ndarray]
     return rev.layers(at_goal, ~at_goal & ~abst.avoid_inside, last=False)
 
 
-def _residuals(backup: Backup, q_low: np.ndarray, q_high: np.ndarray) -> tuple[float, float]:
-    """The games' residuals: ``backup.residuals``, one sweep (compiled where the kernel is)."""
-    return backup.residuals(q_low, q_high)
+def _residuals(backup: Backup, q_low: np.ndarray, q_high: np.ndarray,
+               values: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[float, float]:
+    """The games' residuals, those of ``backup.residuals``: one sweep (compiled where the
+    kernel is) from the tables' values, given (as :func:`tables` returns them) or computed."""
+    v_low, v_high = backup.values(q_low, q_high) if values is None else values
+    return backup.step(v_low, v_high, q_low, q_high, tables=False).change
+
+
+def tables(backup: Backup, low_steps: np.ndarray, high_steps: np.ndarray,
+           value: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The games' tables from their pairs' steps (``value[t]`` for t steps, its last entry for
+    -1: never; 0 at the goal), and their values as :meth:`Backup.values` gives them (OUTSIDE
+    worth ``v_out``, GOAL 0): in one pass by ``game_tables`` of the compiled kernel, else in
+    numpy (the same arrays)."""
+    abst = backup.abstraction
+    shape = (abst.n_cells, abst.n_inputs)
+    at_low = abst.goal_inside & ~abst.avoid_meets
+    at_high = abst.goal_meets & ~abst.avoid_inside
+    lib = kernel()
+    if lib is None:
+        q_low = value[low_steps].reshape(shape)
+        q_low[at_low] = 0.0
+        q_high = value[high_steps].reshape(shape)
+        q_high[at_high] = 0.0
+        return q_low, q_high, *backup.values(q_low, q_high)
+    q_low, q_high = np.empty(shape), np.empty(shape)
+    v_low, v_high = np.empty(abst.n_cells + 2), np.empty(abst.n_cells + 2)
+    lib.game_tables(_i64(abst.n_cells), _i64(abst.n_inputs), _data(low_steps),
+                    _data(high_steps), _data(np.ascontiguousarray(value, float)),
+                    _i64(value.size), _data(at_low.view(np.uint8)),
+                    _data(at_high.view(np.uint8)), _data(np.array([backup.terminal.v_out, 0.0])),
+                    _data(q_low), _data(q_high), _data(v_low), _data(v_high))
+    return q_low, q_high, v_low, v_high
 
 
 kernel = solve_kernel
@@ -266,7 +298,6 @@ def _i64(n: int) -> ctypes.c_int64:
 def solve_game(backup: Backup, cost: float, init: float, progress: Progress | None) -> Solution:
     """Both fixed points from the two games, and their residuals from one sweep."""
     abst, gamma = backup.abstraction, backup.gamma
-    shape = (abst.n_cells, abst.n_inputs)
     rev = Reverse(abst.indptr, abst.indices, abst.n_cells, abst.n_inputs)
     low_steps, low_cells = worst_case(abst, rev)
     high_steps, high_cells = _best_case(abst, rev)
@@ -275,11 +306,8 @@ def solve_game(backup: Backup, cost: float, init: float, progress: Progress | No
     # pairs, on fewer of them), and the worst value last, where step -1 reads it.
     top = int(max(low_steps.max(), high_steps.max(), 0))
     value = np.append(steps_value(np.arange(top + 1), cost, gamma), backup.terminal.v_out)
-    q_low = value[low_steps].reshape(shape)
-    q_low[abst.goal_inside & ~abst.avoid_meets] = 0.0
-    q_high = value[high_steps].reshape(shape)
-    q_high[abst.goal_meets & ~abst.avoid_inside] = 0.0
-    res_low, res_high = _residuals(backup, q_low, q_high)
+    q_low, q_high, v_low, v_high = tables(backup, low_steps, high_steps, value)
+    res_low, res_high = _residuals(backup, q_low, q_high, (v_low, v_high))
     if progress is not None:
         progress(1, 1)
     longest = int(max(low_cells.max(), high_cells.max(), 0))
