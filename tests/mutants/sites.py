@@ -42,6 +42,7 @@ KILLERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("certq/native/solve_kernel.c", _SOLUTION),
     ("certq/native/affine.c", _ABSTRACTION),
     ("certq/native/learn_kernel.c", (EXACT, "tests/test_learn.py")),
+    ("certq/model/validated.py", ("tests/test_validated_parts.py", "tests/test_validated.py")),
     ("certq/model/", (SITES, EXACT, "tests/test_model.py", "tests/test_disturbances.py")),
     ("certq/abstraction/", _ABSTRACTION),
     ("certq/solution/", _SOLUTION),
