@@ -25,7 +25,7 @@ from certq.abstraction.enclosures import (METHODS, Ball, ball_constants, reward_
                                           successor_boxes)
 from certq.abstraction.grid import Grid, InputSet, box_inside, box_meets
 from certq.abstraction.relation import Abstraction, Piece, index_type
-from certq.abstraction.slab import Slab, broadcast_shape
+from certq.abstraction.slab import Slab
 from certq.abstraction.successors import index_ranges, write_ids
 from certq.model import Model
 
@@ -126,21 +126,14 @@ def _terminal_cells(model: Model, grid: Grid) -> tuple[np.ndarray, ...]:
     (:meth:`Grid.exact_axis_boxes`), so that an obstacle touching a cell in exact arithmetic is
     honoured although the float edge falls an ulp short of it; "inside" stays on the float
     cell, which holds every point ``cell_of`` assigns to it."""
-    def per_axis(box, test, axis_boxes=grid.axis_boxes):
-        out = np.ones(grid.shape, bool)
-        for k in range(grid.dim):
-            lo, hi = axis_boxes(k)
-            t = test(lo, hi, (box[0][k:k + 1], box[1][k:k + 1]))
-            out &= t.reshape(broadcast_shape(k, grid.dim, grid.shape[k]))
-        return out.reshape(-1)
-
     none = np.zeros(grid.size, bool)
-    goal_inside = per_axis(model.goal, box_inside) if model.goal is not None else none
-    goal_meets = per_axis(model.goal, box_meets) if model.goal is not None else none
+    goal = model.goal
+    goal_inside = grid.cells_where(goal, box_inside) if goal is not None else none
+    goal_meets = grid.cells_where(goal, box_meets) if goal is not None else none
     avoid_inside, avoid_meets = none.copy(), none.copy()
     for b in model.avoid:
-        avoid_inside |= per_axis(b, box_inside)
-        avoid_meets |= per_axis(b, box_meets, grid.exact_axis_boxes)
+        avoid_inside |= grid.cells_where(b, box_inside)
+        avoid_meets |= grid.cells_where(b, box_meets, exact=True)
     return goal_inside, goal_meets, avoid_inside, avoid_meets
 
 
