@@ -209,13 +209,18 @@ def _brute_force(abst: Abstraction, aut: Automaton, labels: CellLabels) -> tuple
     return out
 
 
+def _same_steps(got: tuple, want: tuple) -> None:
+    """The games' steps (-1 for never) equal the brute force's (inf for never)."""
+    for g, w in zip(got, want):
+        assert np.array_equal(np.where(g < 0, np.inf, g), w)
+
+
 @pytest.mark.parametrize("seed", range(8))
 def test_product_games_are_the_brute_force_fixed_points(line_base, seed) -> None:
     abst, aut, labels = _random_case(line_base, seed)
     want_low, want_high = _brute_force(abst, aut, labels)
     low, high, _ = product_steps(abst, aut, labels)
-    assert np.array_equal(np.where(low < 0, np.inf, low), want_low)
-    assert np.array_equal(np.where(high < 0, np.inf, high), want_high)
+    _same_steps((low, high), (want_low, want_high))
     won = low >= 0
     assert np.all(high[won] >= 0) and np.all(high[won] <= low[won])
 
@@ -307,8 +312,7 @@ def test_reach_stay_is_the_brute_force_fixed_points(line_base, seed) -> None:
                      labels.maybe[:, :1] | every_third)
     kept, low_want, hope, high_want = _brute_reach_stay(abst, one.surely[:, 0], one.maybe[:, 0])
     low, high, policy = reach_stay_steps(abst, one)
-    assert np.array_equal(np.where(low[:, 0] < 0, np.inf, low[:, 0]), low_want)
-    assert np.array_equal(np.where(high[:, 0] < 0, np.inf, high[:, 0]), high_want)
+    _same_steps((low[:, 0], high[:, 0]), (low_want, high_want))
     assert np.array_equal(low[:, 0] == 0, kept) and np.array_equal(high[:, 0] == 0, hope)
     for s in np.flatnonzero(low[:, 0] >= 0):  # the policy keeps W, and gets nearer to it
         p = s * abst.n_inputs + policy[s, 0]
@@ -409,8 +413,7 @@ def test_recurrence_is_the_brute_force_nested_fixed_point(line_base, seed) -> No
     abst, aut, labels = _random_case(line_base, seed)
     want_low, want_high = _brute_recurrence(abst, aut, labels)
     low, high, policy = recurrence_steps(abst, aut, labels)
-    assert np.array_equal(np.where(low < 0, np.inf, low), want_low)
-    assert np.array_equal(np.where(high < 0, np.inf, high), want_high)
+    _same_steps((low, high), (want_low, want_high))
     parts = Parts.of(abst, aut, labels)
     for s, q in zip(*np.nonzero(low >= 0)):  # the policy stays won, and nears a visit
         p = s * abst.n_inputs + policy[s, q]
