@@ -158,8 +158,11 @@ def apriori(tapes: _Tapes, Z: Bounds, held: list[Bounds], h: float) -> Bounds | 
     B = _time_hull(Z, _evaluate(tapes.f, _pairs(*Z) + held, count), h)
     for _ in range(_TRIES):
         with np.errstate(invalid="ignore"):
-            pad = up(0.1 * (B[1] - B[0]) + 2.0 ** -30 * (1.0 + np.maximum(abs(B[0]), abs(B[1]))))
-            B = (down(B[0] - pad), up(B[1] + pad))
+            # B is only a candidate, rounded to nearest: any floats will do, since the check
+            # below proves Z + [0, h] f(B) within C within B (C rounded outwards), and B's
+            # inflation by pad >= 2^-30 |B| moves it by far more than an ulp.
+            pad = 0.1 * (B[1] - B[0]) + 2.0 ** -30 * (1.0 + np.maximum(abs(B[0]), abs(B[1])))
+            B = (B[0] - pad, B[1] + pad)
             C = _time_hull(Z, _evaluate(tapes.f, _pairs(*B) + held, count), h)
             inside = (C[0] >= B[0]) & (C[1] <= B[1])
         if np.all(inside):  # and f is Lipschitz on B: its Jacobian is bounded there
@@ -178,8 +181,16 @@ def local_errors(tapes: _Tapes, Z: Bounds, B: Bounds, held: list[Bounds], h: flo
     count = Z[0].shape[1]
     lie = _evaluate(tapes.lie, _pairs(*B) + held, count)
     rk4 = _evaluate(tapes.rk4, _pairs(*Z) + held + [(np.float64(0.0), np.float64(h))], count)
+    return remainder(h, lie, rk4)
+
+
+def remainder(h: float, lie: Bounds, rk4: Bounds) -> np.ndarray:
+    """h^5 / 5! sup |l - s| over l in [lie] and s in [rk4], rounded up (inf where a bound
+    is NaN). The differences are rounded to nearest: each up() below adds more than 2^-54 of
+    its normal result (or half the least subnormal), together more than the 2^-53 that
+    rounding a normal difference to nearest may lose; a subnormal difference is exact."""
     with np.errstate(invalid="ignore"):
-        diff = _magnitude(down(lie[0] - rk4[1]), up(lie[1] - rk4[0]))
+        diff = _magnitude(lie[0] - rk4[1], lie[1] - rk4[0])
     factor = up(float(Fraction(h) ** 5 / 120))
     return up(factor * diff)
 
@@ -194,14 +205,25 @@ def _perturbed(tapes: _Tapes, Zt: Bounds, held: list[Bounds], h: float, r: np.nd
     jac = _magnitude(*_evaluate(tapes.jacobian, _pairs(*Zt) + held, count))
     jac = jac.reshape(n, n, count).transpose(1, 0, 2)  # vec() is column-major
     image = _evaluate(tapes.step, _pairs(*Zt) + held, count)
-    c = Zt[0] + (Zt[1] - Zt[0]) / 2
-    rad = up(np.maximum(c - Zt[0], Zt[1] - c))
+    c, rad = centre(Zt)
     at_c = _evaluate(tapes.step, _pairs(c, c) + held, count)
-    spread = _product(jac, rad[:, None])[:, 0]
+    return mean_value_box(image, at_c, _product(jac, rad[:, None])[:, 0], r), jac
+
+
+def centre(Z: Bounds) -> tuple[np.ndarray, np.ndarray]:
+    """A float c near the middle of each box and a radius rad, rounded up, with
+    [c - rad, c + rad] holding the box."""
+    c = Z[0] + (Z[1] - Z[0]) / 2
+    return c, up(np.maximum(c - Z[0], Z[1] - c))
+
+
+def mean_value_box(image: Bounds, at_c: Bounds, spread: np.ndarray, r: np.ndarray) -> Bounds:
+    """The interval image met with the mean-value box at_c + [-spread, spread], widened by
+    r, rounded outwards."""
     with np.errstate(invalid="ignore"):
         lo = np.maximum(image[0], down(at_c[0] - spread))
         hi = np.minimum(image[1], up(at_c[1] + spread))
-    return (down(lo - r), up(hi + r)), jac
+    return down(lo - r), up(hi + r)
 
 
 def _product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -232,10 +254,7 @@ def _radius(tapes: _Tapes, dt: float, k: int, box: Bounds, held: list[Bounds],
             periods: int) -> np.ndarray | None:
     """rho (n,) for k substeps over every period of a transition, or None where an a-priori
     enclosure was not found or a bound is not finite."""
-    h = dt / k
-    mismatch = abs(Fraction(dt) - k * Fraction(h))
-    slack = up(float(mismatch)) if mismatch else 0.0
-    h_apriori = up(h + slack) if slack else h
+    h, slack, h_apriori = substep(dt, k)
     Z = _pieces(*box)
     n, count = Z[0].shape
     best = np.zeros(n)
@@ -251,18 +270,41 @@ def _radius(tapes: _Tapes, dt: float, k: int, box: Bounds, held: list[Bounds],
             # phi(h; Z) lies in B and in RK4(Z) + [-r, r], within Zt (Z within Zt throughout).
             Z = (np.maximum(B[0], Zt[0]), np.minimum(B[1], Zt[1]))
         # |dG/de_j| <= |M'_{k-1}| ... |M'_{j+1}| entrywise, M'_l over the boxes Zt of step l.
-        total, P = np.zeros((n, count)), np.broadcast_to(np.eye(n)[:, :, None], (n, n, count))
-        for r, jac in zip(radii[::-1], jacobians[::-1]):
-            total = up(total + _product(P, r[:, None])[:, 0])
-            P = _product(P, jac)
+        total = error_sum(radii, jacobians)
         if slack:  # phi(dt) - phi(k h) lies in [-slack, slack] f(B), B of the last substep
-            drift = up(slack * _magnitude(*_evaluate(tapes.f, _pairs(*B) + held, count)))
-            total = up(total + drift)
-            Z = (down(Z[0] - drift), up(Z[1] + drift))
+            total, Z = with_drift(total, Z, slack, _evaluate(tapes.f, _pairs(*B) + held, count))
         if not np.all(np.isfinite(total)):
             return None
         best = np.maximum(best, total.max(axis=1))
     return best
+
+
+def substep(dt: float, k: int) -> tuple[float, float, float]:
+    """h = fl(dt / k), the slack |dt - k h| and h' >= h + slack, rounded up. The slack is a
+    float, not rounded: as 0 < h <= dt, dt is an integer multiple of the spacing 2^e of h, so
+    dt - k h is one too, and |dt - k h| <= k 2^e / 2 makes it N 2^e with |N| <= k / 2 < 2^53."""
+    h = dt / k
+    slack = float(abs(Fraction(dt) - k * Fraction(h)))
+    return h, slack, (up(h + slack) if slack else h)
+
+
+def error_sum(radii: list[np.ndarray], jacobians: list[np.ndarray]) -> np.ndarray:
+    """sum_j |M'_{k-1}| ... |M'_{j+1}| r_j (n, count), rounded up, for the radii r_j and the
+    Jacobian bounds M'_j of the k substeps."""
+    n, count = radii[0].shape
+    total, P = np.zeros((n, count)), np.broadcast_to(np.eye(n)[:, :, None], (n, n, count))
+    for r, jac in zip(radii[::-1], jacobians[::-1]):
+        total = up(total + _product(P, r[:, None])[:, 0])
+        P = _product(P, jac)
+    return total
+
+
+def with_drift(total: np.ndarray, Z: Bounds, slack: float, F: Bounds
+               ) -> tuple[np.ndarray, Bounds]:
+    """total + d and the boxes Z widened by d, rounded outwards, d = slack sup |F|: the
+    solution's move over the time |dt - k h| with velocities in F."""
+    drift = up(slack * _magnitude(*F))
+    return up(total + drift), (down(Z[0] - drift), up(Z[1] + drift))
 
 
 def validated_map(f: ca.SX, x: ca.SX, held: ca.SX, dt: float, substeps: int, box: Bounds,
