@@ -61,8 +61,15 @@ class ValidatedMap:
 
 
 def rk4_map(rhs: Callable, z: ca.SX, held: tuple, h: object, substeps: int) -> ca.SX:
-    """``substeps`` RK4 steps of length h (a float or a symbol) with the 1/6 an exact division,
-    so that the tape's real map is RK4 itself."""
+    """``substeps`` RK4 steps of length h (an SX that is not a constant) with the 1/6 an exact
+    division, so that the tape's real map is RK4 itself.
+
+    CasADi folds constants as it builds an expression, each to the nearest float: with h a
+    float, ``h / 2 * (c * y)`` becomes ``fl(h c / 2) * y``, and the stages of a constant rate
+    sum to one rounded constant, so the tape's real map would differ from RK4 by an ulp of
+    those terms, which the remainder bound does not cover. h must be a symbol, or the float
+    times an exact 1 that is not a constant, and rhs's constants written likewise
+    (:func:`certq.inclusion.differentiable_form`)."""
     for _ in range(substeps):
         k1 = rhs(z, *held)
         k2 = rhs(z + h / 2 * k1, *held)
@@ -120,8 +127,11 @@ def _derivative(expr: ca.SX, s: ca.SX, symbols: ca.SX, order: int) -> ca.SX:
 
 
 def _evaluator(expr: ca.SX, inputs: list[ca.SX], what: str) -> IntervalFunction:
-    return IntervalFunction(ca.Function("v", [ca.vertcat(*inputs)], [ca.densify(ca.vec(expr))]),
-                            what)
+    """An interval evaluator of ``expr``, by numpy: the bound is proven once per model, and
+    compiling its long tapes (the fifth derivatives) would take far longer than evaluating
+    them (the pendulum: 18 s against 0.6 s on an empty cache)."""
+    fn = ca.Function("v", [ca.vertcat(*inputs)], [ca.densify(ca.vec(expr))])
+    return IntervalFunction(fn, what, backend="numpy")
 
 
 def _evaluate(fn: IntervalFunction, boxes: list[Bounds], count: int) -> Bounds:
@@ -313,6 +323,7 @@ def validated_map(f: ca.SX, x: ca.SX, held: ca.SX, dt: float, substeps: int, box
     state box ``box`` and every value of ``held`` (u, then w) in ``held_box``, the solution at
     dt is RK4(x) + e for some e with |e_i| <= rho_i, in each of ``periods`` periods."""
     check_smooth(f, ca.vertcat(x, held))
+    f = differentiable_form(f, ca.vertcat(x, held))  # no construction below folds a constant
     tapes = _Tapes(f, x, held)
     held_boxes = [(np.float64(a), np.float64(b)) for a, b in zip(*held_box)]
     width = box[1] - box[0]
@@ -332,4 +343,5 @@ def validated_map(f: ca.SX, x: ca.SX, held: ca.SX, dt: float, substeps: int, box
     e = ca.SX.sym("e", x.numel())
     radius.setflags(write=False)
     rhs = ca.Function("rhs", [x, held], [f])
-    return ValidatedMap(rk4_map(rhs, x, (held,), dt / k, k) + e, e, radius, k)
+    h = (dt / k) * ca.sign(x[0] ** 2 + 1)  # fl(dt / k) times an exact 1 CasADi cannot fold
+    return ValidatedMap(rk4_map(rhs, x, (held,), h, k) + e, e, radius, k)
