@@ -112,3 +112,16 @@ def test_slow_linear_flows_stay_within_rho(a: float, dt: float, k: int) -> None:
             gap = abs(phi - mpmath.mpf(got.numerator) / got.denominator)
             assert gap <= mpmath.mpf(model.integration_error[0]), (x0, gap)
     assert fn.n_instructions() > 0
+
+
+def test_a_loose_bound_at_the_most_substeps_is_said(monkeypatch) -> None:
+    """A fast oscillation whose bound stays large at the most substeps tried is accepted (the
+    bound holds) with a warning that the successor sets will be that much wider."""
+    from certq.model import validated
+
+    monkeypatch.setattr(validated, "MAX_SUBSTEPS", 64)
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    with pytest.warns(RuntimeWarning, match="more than 1e-05 of the state box's width"):
+        model = certq.Model(x, u, ca.vertcat(100 * x[1], -100 * x[0] + u), ([-1, -1], [1, 1]),
+                            ([0.0], [0.0]), dt=0.3, substeps=4, integrator="validated")
+    assert model.substeps == 64 and np.all(model.integration_error > 1e-5 * 2)

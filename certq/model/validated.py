@@ -29,6 +29,7 @@ an operation that is not smooth (if_else, comparisons, fmin, fmax, fabs, floor, 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from fractions import Fraction
 from typing import Callable
@@ -340,6 +341,12 @@ def validated_map(f: ca.SX, x: ca.SX, held: ca.SX, dt: float, substeps: int, box
                 f"leave the region where dx/dt is defined and smooth, or grow too fast; shrink "
                 f"dt or the state box, or use integrator='rk4'")
         k *= 2
+    if np.any(radius > TOLERANCE * width):
+        warnings.warn(f"integrator='validated': at {k} substeps (the most tried) the bound of "
+                      f"the integration error, {radius.tolist()}, is more than {TOLERANCE:g} "
+                      f"of the state box's width {width.tolist()}: the successor sets will be "
+                      f"that much wider; shrink dt or the state box", RuntimeWarning,
+                      stacklevel=3)
     e = ca.SX.sym("e", x.numel())
     radius.setflags(write=False)
     rhs = ca.Function("rhs", [x, held], [f])
