@@ -324,8 +324,7 @@ def validated_map(f: ca.SX, x: ca.SX, held: ca.SX, dt: float, substeps: int, box
     state box ``box`` and every value of ``held`` (u, then w) in ``held_box``, the solution at
     dt is RK4(x) + e for some e with |e_i| <= rho_i, in each of ``periods`` periods."""
     check_smooth(f, ca.vertcat(x, held))
-    f = differentiable_form(f, ca.vertcat(x, held))  # no construction below folds a constant
-    tapes = _Tapes(f, x, held)
+    tapes = _Tapes(differentiable_form(f, ca.vertcat(x, held)), x, held)
     held_boxes = [(np.float64(a), np.float64(b)) for a, b in zip(*held_box)]
     width = box[1] - box[0]
     k = substeps
@@ -349,6 +348,15 @@ def validated_map(f: ca.SX, x: ca.SX, held: ca.SX, dt: float, substeps: int, box
                       stacklevel=3)
     e = ca.SX.sym("e", x.numel())
     radius.setflags(write=False)
-    rhs = ca.Function("rhs", [x, held], [f])
-    h = (dt / k) * ca.sign(x[0] ** 2 + 1)  # fl(dt / k) times an exact 1 CasADi cannot fold
-    return ValidatedMap(rk4_map(rhs, x, (held,), h, k) + e, e, radius, k)
+    return ValidatedMap(_unfolded_rk4(f, x, held, e, dt / k, k) + e, e, radius, k)
+
+
+def _unfolded_rk4(f: ca.SX, x: ca.SX, held: ca.SX, e: ca.SX, h: float, k: int) -> ca.SX:
+    """k RK4 steps of length h whose tape is RK4 in real arithmetic (:func:`rk4_map`): f's
+    constants and h times one = sign(e_0^2 + 1), an exact 1 CasADi cannot fold. It depends on
+    the error symbol e, on the grid's input axis, so that no part of f that depends on the
+    inputs alone comes to depend on a state axis (the interval evaluation of a grid computes a
+    node over the axes it depends on)."""
+    symbols = ca.vertcat(e, x, held)  # differentiable_form's exact 1 is sign(e_0^2 + 1)
+    rhs = ca.Function("rhs", [x, held, e], [differentiable_form(f, symbols)])
+    return rk4_map(rhs, x, (held, e), h * ca.sign(e[0] ** 2 + 1), k)
