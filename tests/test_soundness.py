@@ -156,7 +156,14 @@ def check(model: Model, abst: Abstraction, X: np.ndarray, U: np.ndarray,
 
 
 def sweep(model: Model, abst: Abstraction, n: int, rng: np.random.Generator) -> tuple[int, str]:
-    """Check n samples: a share on exact vertices of the grids, the rest in random pairs."""
+    """Check n samples of :func:`sample_states`."""
+    return check(model, abst, *sample_states(abst, n, rng))
+
+
+def sample_states(abst: Abstraction, n: int, rng: np.random.Generator
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """n (state, input) samples: a share on exact vertices of the grids, the rest in random
+    pairs of live cells (only vertices where no cell is live)."""
     all_lo, all_hi = abst.cell_bounds(np.arange(abst.n_cells))
     in_lo, in_hi = abst.input_bounds(np.arange(abst.n_inputs))
     Xv, Uv = vertices(all_lo, all_hi), vertices(in_lo, in_hi)
@@ -164,12 +171,12 @@ def sweep(model: Model, abst: Abstraction, n: int, rng: np.random.Generator) -> 
     pick = rng.choice(len(Xv) * len(Uv), size=n_vertex, replace=False)
     live = np.flatnonzero(~(abst.goal_inside | abst.avoid_inside))
     if live.size == 0:
-        return check(model, abst, Xv[pick // len(Uv)], Uv[pick % len(Uv)])
+        return Xv[pick // len(Uv)], Uv[pick % len(Uv)]
     cells = rng.choice(live, size=n - n_vertex)
     inputs = rng.integers(abst.n_inputs, size=n - n_vertex)
     X = np.concatenate([Xv[pick // len(Uv)], points_in_boxes(*abst.cell_bounds(cells), rng)])
     U = np.concatenate([Uv[pick % len(Uv)], points_in_boxes(*abst.input_bounds(inputs), rng)])
-    return check(model, abst, X, U)
+    return X, U
 
 
 # -------------------------------------------------------------------------- configurations

@@ -22,12 +22,11 @@ import pytest
 import certq
 from certq import Abstraction, Model
 from certq.models import pendulum, scots_vehicle
-from test_soundness import holders, join, points_in_boxes, relation_keys, stored, vertices
+from test_soundness import VERTEX_SHARE, holders, join, relation_keys, sample_states, stored
 
 FAST_SAMPLES = 1_000  # per (model, method): 5,000 per model in the default run (the disturbed
 # vehicle, whose tapes take a minute to compile, only in the slow sweep)
 SLOW_SAMPLES = 200_000  # per (model, method): 10^6 per model in the slow sweep
-VERTEX_SHARE = 0.25
 DIGITS = 30
 
 MpRhs = Callable[[list, list, list], list]
@@ -180,18 +179,11 @@ def confirmed(name: str, m: Model, abst: Abstraction, X: np.ndarray, U: np.ndarr
 
 def samples(m: Model, abst: Abstraction, n: int, rng: np.random.Generator
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """n samples (X, U, W): a share on grid vertices, the rest in random live pairs; W draws
-    the user's disturbances in their box (the integration-error columns are ignored)."""
-    all_lo, all_hi = abst.cell_bounds(np.arange(abst.n_cells))
-    in_lo, in_hi = abst.input_bounds(np.arange(abst.n_inputs))
-    Xv, Uv = vertices(all_lo, all_hi), vertices(in_lo, in_hi)
-    n_vertex = min(int(n * VERTEX_SHARE), len(Xv) * len(Uv))
-    pick = rng.choice(len(Xv) * len(Uv), size=n_vertex, replace=False)
-    live = np.flatnonzero(~(abst.goal_inside | abst.avoid_inside))
-    cells = rng.choice(live, size=n - n_vertex)
-    inputs = rng.integers(abst.n_inputs, size=n - n_vertex)
-    X = np.concatenate([Xv[pick // len(Uv)], points_in_boxes(*abst.cell_bounds(cells), rng)])
-    U = np.concatenate([Uv[pick % len(Uv)], points_in_boxes(*abst.input_bounds(inputs), rng)])
+    """n samples (X, U, W): X, U as test_soundness samples them (grid vertices, then random
+    live pairs); W draws the user's disturbances in their box (the integration-error columns
+    are ignored)."""
+    X, U = sample_states(abst, n, rng)
+    n = len(X)
     lo, hi = m.disturbance_bounds
     W = np.where(np.isin(np.arange(m.p), m.integration_error_columns), 0.0,
                  np.minimum(lo + rng.random((n, m.p)) * (hi - lo), hi))
