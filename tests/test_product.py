@@ -177,35 +177,56 @@ def _random_case(base: Abstraction, seed: int) -> tuple[Abstraction, Automaton, 
         CellLabels(names, surely, maybe)
 
 
-def _brute_force(abst: Abstraction, aut: Automaton, labels: CellLabels) -> tuple:
-    """Both games by iterating their definitions to a standstill, state by state."""
-    n, k, n_q = abst.n_cells, abst.n_inputs, len(aut.states)
+def _brute_product(abst: Abstraction, aut: Automaton, labels: CellLabels):
+    """product(s, q, a): the product successors of (s, q) under a, by definition, None for a
+    successor beyond the state box."""
+    n, k = abst.n_cells, abst.n_inputs
     ptr, values = labels.valuations()
     reads = [[{int(aut.delta[q, v]) for v in values[ptr[s]:ptr[s + 1]]} for s in range(n)]
-             for q in range(n_q)]
+             for q in range(len(aut.states))]
     succ = [abst.indices[abst.indptr[p]:abst.indptr[p + 1]] for p in range(n * k)]
+
+    def product(s: int, q: int, a: int) -> list:
+        return [(t, r) if t < n else None for t in succ[s * k + a]
+                for r in (reads[q][t] if t < n else [0])]
+
+    return product
+
+
+def _brute_attractor(abst: Abstraction, n_q: int, product, targets: set, barred: np.ndarray,
+                     every: bool) -> dict:
+    """Steps to ``targets`` (0 on them, inf where never), 1 + min over inputs of the worst
+    (``every``) or best product successor, iterated to a standstill, state by state."""
+    n, k = abst.n_cells, abst.n_inputs
+    steps = {(s, q): 0.0 if (s, q) in targets else math.inf for s in range(n) for q in range(n_q)}
+    while True:
+        new = dict(steps)
+        for s, q in steps:
+            if steps[s, q] == 0 or barred[s]:
+                continue
+            options = [[math.inf if x is None else steps[x] for x in product(s, q, a)]
+                       for a in range(k)]
+            options = [max(v) if every else min(v) for v in options if v]
+            new[s, q] = 1 + min(options) if options else math.inf
+        if new == steps:
+            return steps
+        steps = new
+
+
+def _as_array(steps: dict, n: int, n_q: int) -> np.ndarray:
+    return np.array([[steps[s, q] for q in range(n_q)] for s in range(n)])
+
+
+def _brute_force(abst: Abstraction, aut: Automaton, labels: CellLabels) -> list:
+    """Both co-safe games by their definitions: steps to an accepting state."""
+    n, n_q = abst.n_cells, len(aut.states)
+    product = _brute_product(abst, aut, labels)
     out = []
-    for barred, worst in ((abst.avoid_meets, max), (abst.avoid_inside, min)):
-        steps = {(s, q): 0.0 if aut.accepting[q] and not barred[s] else math.inf
-                 for s in range(n) for q in range(n_q)}
-        while True:
-            new = dict(steps)
-            for s, q in steps:
-                if steps[s, q] == 0 or barred[s]:
-                    continue
-                best = math.inf
-                for a in range(k):
-                    nxt = succ[s * k + a]
-                    if not nxt.size:
-                        continue
-                    vals = [math.inf if t >= n else steps[t, r] for t in nxt
-                            for r in (reads[q][t] if t < n else [0])]
-                    best = min(best, 1 + worst(vals))
-                new[s, q] = best
-            if new == steps:
-                break
-            steps = new
-        out.append(np.array([[steps[s, q] for q in range(n_q)] for s in range(n)]))
+    for barred, every in ((abst.avoid_meets, True), (abst.avoid_inside, False)):
+        targets = {(s, q) for s in range(n) for q in range(n_q)
+                   if aut.accepting[q] and not barred[s]}
+        out.append(_as_array(_brute_attractor(abst, n_q, product, targets, barred, every), n,
+                             n_q))
     return out
 
 
@@ -359,52 +380,23 @@ def _brute_recurrence(abst: Abstraction, aut: Automaton, labels: CellLabels) -> 
     """Both Buechi games by their nested fixed points, iterated state by state: per game the
     steps to the next accepting visit (inf outside the winning states)."""
     n, k, n_q = abst.n_cells, abst.n_inputs, len(aut.states)
-    ptr, values = labels.valuations()
-    reads = [[{int(aut.delta[q, v]) for v in values[ptr[s]:ptr[s + 1]]} for s in range(n)]
-             for q in range(n_q)]
-    succ = [abst.indices[abst.indptr[p]:abst.indptr[p + 1]] for p in range(n * k)]
+    product = _brute_product(abst, aut, labels)
     out = []
     for barred, every in ((abst.avoid_meets, True), (abst.avoid_inside, False)):
-        def product(s, q, a):
-            return [(t, r) if t < n else None for t in succ[s * k + a]
-                    for r in (reads[q][t] if t < n else [0])]
-
-        def pre(target, s, q):
-            if barred[s]:
-                return False
-            for a in range(k):
-                nxt = product(s, q, a)
-                if every and nxt and all(x is not None and target[x] for x in nxt):
-                    return True
-                if not every and any(x is not None and target[x] for x in nxt):
-                    return True
-            return False
+        def pre(target: dict, s: int, q: int) -> bool:
+            nxt = [product(s, q, a) for a in range(k)]
+            held = [[x is not None and target[x] for x in v] for v in nxt if v]
+            return not barred[s] and any(all(h) if every else any(h) for h in held)
 
         alive = {(s, q): not barred[s] for s in range(n) for q in range(n_q)}
         while True:
             targets = {x for x in alive if aut.accepting[x[1]] and pre(alive, *x)}
-            steps = {x: 0 if x in targets else math.inf for x in alive}
-            while True:
-                new = dict(steps)
-                for (s, q) in steps:
-                    if steps[s, q] == 0 or barred[s]:
-                        continue
-                    options = []
-                    for a in range(k):
-                        nxt = product(s, q, a)
-                        if not nxt:
-                            continue
-                        vals = [math.inf if x is None else steps[x] for x in nxt]
-                        options.append(max(vals) if every else min(vals))
-                    new[s, q] = 1 + min(options) if options else math.inf
-                if new == steps:
-                    break
-                steps = new
+            steps = _brute_attractor(abst, n_q, product, targets, barred, every)
             won = {x: steps[x] < math.inf for x in steps}
             if won == alive:
                 break
             alive = won
-        out.append(np.array([[steps[s, q] for q in range(n_q)] for s in range(n)]))
+        out.append(_as_array(steps, n, n_q))
     return out
 
 
