@@ -216,8 +216,10 @@ def run(name: str, method: str, grid: int, budget: int, seed: int) -> None:
     assert checked >= (1 - VERTEX_SHARE) * budget, f"only {checked} of {budget} samples checked"
 
 
-@pytest.mark.parametrize("method", certq.METHODS)
-@pytest.mark.parametrize("name", FAST_MODELS)
+# The vehicle's jacobian tapes take 40 s to compile on an empty cache; the slow sweep runs them.
+@pytest.mark.parametrize("name, method", [(name, method) for name in FAST_MODELS
+                                          for method in certq.METHODS
+                                          if (name, method) != ("scots_vehicle", "jacobian")])
 def test_validated_successors_hold_the_solution(name: str, method: str) -> None:
     run(name, method, 0, FAST_SAMPLES, seed=1)
 
