@@ -47,9 +47,16 @@ def product_game(abst: Abstraction, automaton: Automaton,
                  regions: Mapping[str, object]) -> TaskSolution:
     """Both games on the product (module docstring), for the labels' ``regions``: ``{"A":
     box or [boxes], ...}``, closed boxes, every label of the automaton among them."""
-    regions = regions_of(regions, abst.grid.dim)
-    labels = label_cells(abst.grid, regions, names=automaton.labels)
+    regions, labels = labelled(abst, regions, automaton.labels)
     return TaskSolution(abst, automaton, regions, labels, *product_steps(abst, automaton, labels))
+
+
+def labelled(abst: Abstraction, regions: Mapping[str, object],
+             names: tuple[str, ...]) -> tuple[dict, CellLabels]:
+    """The regions, checked, and what the cells know of them, after refusing a model with a
+    goal (before any work)."""
+    regions = regions_of(regions, task_abstraction(abst).grid.dim)
+    return regions, label_cells(abst.grid, regions, names=names)
 
 
 def reach_stay(abst: Abstraction, region: object) -> TaskSolution:
@@ -62,8 +69,7 @@ def reach_stay(abst: Abstraction, region: object) -> TaskSolution:
     ``W``, elsewhere the reach game's input. The result's automaton has one state, accepting
     and labelled ``"G"``: the task has no end, and the controller never stops.
     """
-    regions = {"G": regions_of({"G": region}, task_abstraction(abst).grid.dim)["G"]}
-    labels = label_cells(abst.grid, regions, names=["G"])
+    regions, labels = labelled(abst, {"G": region}, ("G",))
     return TaskSolution(abst, _staying(labels.names), regions, labels,
                         *reach_stay_steps(abst, labels), objective="reach-stay")
 
@@ -159,15 +165,15 @@ class Parts(NamedTuple):
             reads[q, cell, automaton.delta[q, values]] = 1
         indptr = np.ascontiguousarray(abst.indptr, np.int64)
         indices = np.ascontiguousarray(abst.indices, np.int32)
-        rev_ptr, rev_pairs, pending = (_compiled_counts if lib is not None else _counts)(
-            lib, n, indptr, indices, reads)
+        rev_ptr, rev_pairs, pending = _compiled_counts(lib, n, indptr, indices, reads) \
+            if lib is not None else _counts(n, indptr, indices, reads)
         start = tuple(automaton.accepting[None, :] & ~barred[:, None]
                       for barred in (abst.avoid_meets, abst.avoid_inside))
         return cls(abst.n_inputs, rev_ptr, rev_pairs, reads, pending, start,
                    (abst.avoid_meets, abst.avoid_inside), indptr, indices)
 
 
-def _counts(lib: None, n: int, indptr: np.ndarray, indices: np.ndarray,
+def _counts(n: int, indptr: np.ndarray, indices: np.ndarray,
             reads: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """rev_ptr, rev_pairs and pending by numpy: the twin of ``product_prepare``."""
     n_q, n_pairs = reads.shape[0], indptr.size - 1

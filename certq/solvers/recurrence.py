@@ -21,18 +21,18 @@ from collections.abc import Mapping
 import numpy as np
 
 from certq.abstraction import Abstraction
-from certq.abstraction.labels import CellLabels, label_cells, regions_of
+from certq.abstraction.labels import CellLabels
 from certq.model.automaton import Automaton
 from certq.solution.tasks import TaskSolution
-from certq.solvers.product import (Parts, compiled_policy, compiled_search, product_kernel,
-                                   product_policy, row_sums, search, task_abstraction)
+from certq.solvers.product import (Parts, compiled_policy, compiled_search, labelled,
+                                   product_kernel, product_policy, row_sums, search,
+                                   task_abstraction)
 
 
 def recurrence(abst: Abstraction, automaton: Automaton,
                regions: Mapping[str, object]) -> TaskSolution:
     """The Buechi games of a task (module docstring), for the labels' ``regions``."""
-    regions = regions_of(regions, task_abstraction(abst).grid.dim)
-    labels = label_cells(abst.grid, regions, names=automaton.labels)
+    regions, labels = labelled(abst, regions, automaton.labels)
     return TaskSolution(abst, automaton, regions, labels,
                         *recurrence_steps(abst, automaton, labels), objective="recurrence")
 
