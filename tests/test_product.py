@@ -571,3 +571,12 @@ def test_simulate_runs_a_task_controller_with_its_memory(glider) -> None:
     laps = certq.simulate(model, patrol.controller(), (lo + hi) / 2, steps=300)
     assert np.all(laps.lengths == 300) and not laps.reached_goal.any()
     assert np.all((laps.memory == patrol.automaton.states.index("lap")).sum(axis=0) >= 2)
+
+
+@pytest.mark.parametrize("bad", [0.5, -1, 4, float("nan"), "a"])
+def test_the_controller_refuses_an_automaton_state_that_is_not_an_id(glider, bad) -> None:
+    _, task = glider
+    with pytest.raises((ValueError, TypeError)):
+        task.controller()(np.zeros(2), bad)
+    u, q = task.controller()(np.zeros(2), 1.0)  # an integer-valued float is an id
+    assert q == task.controller()(np.zeros(2), 1)[1]

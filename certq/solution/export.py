@@ -9,7 +9,8 @@ outside the box give NaN.
 A task's controller (:class:`certq.solution.TaskController`) has memory, the automaton's
 state: its function is ``(x, q) -> (u, q_next)``, ``q`` the automaton state before reading
 ``x`` (the automaton's initial state at the first step) and ``q_next`` the one after, to feed
-back. The labels of ``x`` are the same closed-box comparisons as ``valuation_of``; the
+back (an integer id: the function does not check it, the Python controller refuses others).
+The labels of ``x`` are the same closed-box comparisons as ``valuation_of``; the
 automaton's table and the policy per (cell, automaton state) are read by integer-knot
 interpolants too.
 """

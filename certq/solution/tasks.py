@@ -132,9 +132,13 @@ class TaskController:
         if X.ndim not in (1, 2) or X.shape[-1] != n:
             raise ValueError(f"states must have shape ({n},) or (N, {n}), got {X.shape}")
         rows = X.reshape(-1, n)
-        q = np.broadcast_to(np.asarray(q), (len(rows),)).astype(np.int64)
+        given = np.broadcast_to(np.asarray(q), (len(rows),))
+        q = given.astype(np.int64) if given.dtype.kind in "iub" else np.full(len(rows), -1)
+        if given.dtype.kind == "f" and np.all(np.isfinite(given)):
+            q = np.where(given == np.floor(given), given, -1).astype(np.int64)
         if np.any((q < 0) | (q >= n_q)):
-            raise ValueError(f"automaton states must be ids in [0, {n_q})")
+            raise ValueError(f"automaton states must be integer ids in [0, {n_q}), got "
+                             f"{given[(q < 0) | (q >= n_q)][0]!r}")
         q = self.read(rows, q)  # a NaN coordinate is in no box
         cells = self.abstraction.cell_of(rows)
         inside = cells >= 0
