@@ -91,7 +91,8 @@ def in_process(model: certq.Model, method: str, repeats: int, scots: list) -> di
 def solve_parts(abst: certq.Abstraction, repeats: int) -> dict:
     """Least CPU seconds of each step of the games' solve (certq/solvers/games.py), run one
     by one as ``solve_game`` runs them: the relation read backwards, the worst-case and the
-    best-case game, the tables from the steps, and the residual sweep."""
+    best-case game, the tables from the steps, and their residuals (derived, and by the sweep
+    they equal, for comparison)."""
     backup = Backup(abst, GAMMA)
     best: dict[str, float] = {}
     for _ in range(repeats):
@@ -104,8 +105,9 @@ def solve_parts(abst: certq.Abstraction, repeats: int) -> dict:
         value = np.append(games.steps_value(np.arange(top + 1), -1.0, GAMMA),
                           backup.terminal.v_out)
         times["tables and values"], out = cpu(lambda: games.tables(backup, low, high, value))
-        times["residual sweep"], _ = cpu(lambda: games._residuals(backup, out[0], out[1],
-                                                                   out[2:]))
+        times["residuals"], _ = cpu(lambda: games.game_residuals(backup, -1.0, value, out))
+        times["(residual sweep)"], _ = cpu(lambda: games._residuals(backup, out[0], out[1],
+                                                                     out[2:4]))
         best = {k: min(v, best.get(k, v)) for k, v in times.items()}
     return best
 

@@ -1,10 +1,15 @@
 """The games' tables from their steps: ``game_tables`` of solve_kernel.c against its numpy twin,
-bit for bit, and the residuals the games report against Backup.residuals."""
+bit for bit, and the residuals the games derive (games.game_residuals) against those of a sweep
+(Backup.residuals), on bundled models with avoid boxes and on random relations."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
+import casadi as ca
+from test_safety import _random_relation
 
 import certq
 from certq.model.catalog import load_model
@@ -51,16 +56,87 @@ def test_compiled_tables_are_numpys_bit_for_bit(avoid_abst, random, monkeypatch)
         by_numpy = games.tables(backup, low, high, value)
     for got, want in zip(compiled, by_numpy):
         assert got.dtype == want.dtype and got.shape == want.shape
-        assert np.array_equal(got.view(np.int64), want.view(np.int64))  # zeros' signs too
-    q_low, q_high, v_low, v_high = compiled
+        assert got.tobytes() == want.tobytes()  # zeros' signs too
+    q_low, q_high, v_low, v_high = compiled[:4]
+    assert compiled.seen_low[1, -1] and compiled.seen_low[1, 1:-1].any()
+    assert compiled.seen_high[1].any() and compiled.seen_high[2].any()
     assert np.array_equal(v_low, backup.values(q_low, q_high)[0])
     assert np.array_equal(v_high, backup.values(q_low, q_high)[1])
     assert games._residuals(backup, q_low, q_high, (v_low, v_high)) == \
         backup.residuals(q_low, q_high)
 
 
-def test_the_games_report_backups_residuals(avoid_abst):
-    sol = solve(avoid_abst, 0.99)
-    assert sol.solver == "game"
-    backup = Backup(avoid_abst, 0.99)
-    assert (sol.residual_low, sol.residual_high) == backup.residuals(sol.q_low, sol.q_high)
+def _swept_residuals_are_reported(abst, gamma: float, monkeypatch) -> None:
+    """The games' derived residuals equal one sweep's, on the compiled path and on numpy's."""
+    paths = [False] + ([True] if games.kernel() is not None else [])
+    for native in paths:
+        with monkeypatch.context() as m:
+            if not native:
+                m.setenv("CERTQ_NATIVE", "0")
+            sol = solve(abst, gamma)
+            assert sol.solver == "game"
+            got = (sol.residual_low, sol.residual_high)
+            assert got == Backup(abst, gamma).residuals(sol.q_low, sol.q_high)
+            assert 0 < min(got)
+
+
+@pytest.mark.parametrize("gamma", [0.5, 0.99, 0.9999])
+def test_the_games_report_a_sweeps_residuals(avoid_abst, gamma, monkeypatch):
+    assert (avoid_abst.avoid_meets & ~avoid_abst.terminal).any()
+    _swept_residuals_are_reported(avoid_abst, gamma, monkeypatch)
+
+
+@pytest.fixture(scope="module")
+def line_walk():
+    """300 cells x 3 inputs with reward -1 (the default outside and avoid values: the games
+    apply), to carry random relations."""
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    model = certq.Model(x, u, 0.5 * x + 0.1 * u, ([0], [1]), ([-1], [1]), reward=-1.0,
+                        name="line_walk")
+    return certq.abstract(model, (300,), input_values=THREE)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_games_report_a_sweeps_residuals_on_random_relations(line_walk, seed, monkeypatch):
+    """Random relations with goal and avoid cells, and cells that meet the goal without being
+    terminal."""
+    abst = _random_relation(line_walk, seed, goal=True)
+    border = ~abst.terminal & (np.random.default_rng(100 + seed).random(abst.n_cells) < 0.05)
+    abst = dataclasses.replace(abst, goal_meets=abst.goal_meets | border)
+    for gamma in (0.3, 0.95):
+        _swept_residuals_are_reported(abst, gamma, monkeypatch)
+
+
+def test_a_value_table_that_does_not_decrease_falls_back_to_the_sweep(avoid_abst):
+    """game_residuals reads w[t - 1] as a pair's extreme successor value only where the values
+    decrease with the steps: else it sweeps."""
+    backup = Backup(avoid_abst, 0.9)
+    rev = Reverse(avoid_abst.indptr, avoid_abst.indices, avoid_abst.n_cells,
+                  avoid_abst.n_inputs)
+    low, high = games.worst_case(avoid_abst, rev)[0], games._best_case(avoid_abst, rev)[0]
+    top = int(max(low.max(), high.max()))
+    value = np.append(steps_value(np.arange(top + 1), -1.0, 0.9), backup.terminal.v_out)
+    value[2], value[3] = value[3], value[2]
+    solved = games.tables(backup, low, high, value)
+    assert games.game_residuals(backup, -1.0, value, solved) == \
+        backup.residuals(solved.q_low, solved.q_high)
+
+
+def test_an_avoid_border_bounds_the_residual_where_every_other_pair_reaches_the_goal(
+        line_walk, monkeypatch):
+    """Every pair of a plain cell steps into the goal cell 0, so the only never-worth pairs
+    are those of the avoid border cell 150, which lead OUTSIDE: the low residual is theirs,
+    |never - (c + gamma never rounded down)|, an ulp of never, above the other pairs' terms."""
+    n, k = line_walk.n_cells, line_walk.n_inputs
+    goal, avoid = np.arange(n) == 0, np.arange(n) == 150
+    succ = np.repeat(np.where(avoid, n, 0), k).astype(np.int32)
+    succ[np.repeat(goal, k)] = -1
+    abst = dataclasses.replace(
+        line_walk, indptr=np.append(0, np.cumsum(succ >= 0)), indices=succ[succ >= 0],
+        goal_inside=goal, goal_meets=goal.copy(), avoid_inside=np.zeros(n, bool),
+        avoid_meets=avoid)
+    _swept_residuals_are_reported(abst, 0.9, monkeypatch)
+    sol = solve(abst, 0.9)
+    never = sol.backup.terminal.v_out
+    assert sol.q_low[150, 0] == never and (sol.q_low[1:150] == -1.0).all()
+    assert sol.residual_low >= abs(never - np.nextafter(never, 0))

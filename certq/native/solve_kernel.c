@@ -225,21 +225,28 @@ void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *pa
 
 /* The two tables of the time-to-goal games from their steps, and their cells' values (solve_game
  * in certq/solvers/games.py): q[p] = 0 where the cell of pair p is at the goal (at_low, at_high),
- * else value[steps[p]], and the last of the n_value values where steps[p] is -1; v[c] = max over
- * the inputs of q (Backup.values; no q is NaN), then OUTSIDE and GOAL (pseudo). */
+ * else value[steps[p]], and the last of the n_value values (never) where steps[p] is -1; v[c] =
+ * max over the inputs of q (Backup.values; no q is NaN), then OUTSIDE and GOAL (pseudo). The
+ * value indices the pairs of cell c take are marked in row low_class[c] of seen_low and row
+ * high_class[c] of seen_high (rows of n_value bytes, zeroed by the caller), from which
+ * games.game_residuals derives the residuals. */
 void game_tables(int64_t n_cells, int64_t n_in, const int32_t *low_steps,
                  const int32_t *high_steps, const double *value, int64_t n_value,
-                 const uint8_t *at_low, const uint8_t *at_high, const double *pseudo,
-                 double *q_low, double *q_high, double *v_low, double *v_high) {
-    const double never = value[n_value - 1];
+                 const uint8_t *at_low, const uint8_t *at_high, const uint8_t *low_class,
+                 const uint8_t *high_class, const double *pseudo, double *q_low,
+                 double *q_high, double *v_low, double *v_high, uint8_t *seen_low,
+                 uint8_t *seen_high) {
     for (int64_t c = 0, p = 0; c < n_cells; c++) {
         double top_low = 0.0, top_high = 0.0;
+        uint8_t *mark_low = seen_low + low_class[c] * n_value;
+        uint8_t *mark_high = seen_high + high_class[c] * n_value;
         for (int64_t a = 0; a < n_in; a++, p++) {
             const int32_t sl = low_steps[p], sh = high_steps[p];
-            const double l = at_low[c] ? 0.0 : sl < 0 ? never : value[sl];
-            const double h = at_high[c] ? 0.0 : sh < 0 ? never : value[sh];
+            const int64_t il = sl < 0 ? n_value - 1 : sl, ih = sh < 0 ? n_value - 1 : sh;
+            const double l = at_low[c] ? 0.0 : value[il], h = at_high[c] ? 0.0 : value[ih];
             q_low[p] = l;
             q_high[p] = h;
+            mark_low[il] = mark_high[ih] = 1;
             top_low = a == 0 || l > top_low ? l : top_low;
             top_high = a == 0 || h > top_high ? h : top_high;
         }

@@ -23,12 +23,14 @@ from __future__ import annotations
 import ctypes
 import math
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 
 from certq._checks import Progress
 from certq.abstraction import Abstraction, concat_ranges
-from certq.solution import Backup, Solution, c_relation, solve_kernel
+from certq.inclusion import down, up
+from certq.solution import Backup, Solution, c_relation, max_change, solve_kernel
 
 
 def game_cost(backup: Backup) -> tuple[float | None, str]:
@@ -243,14 +245,42 @@ def _best_case(abst: Abstraction, rev: Reverse) -> tuple[np.ndarray, np.ndarray]
 
 def _residuals(backup: Backup, q_low: np.ndarray, q_high: np.ndarray,
                values: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[float, float]:
-    """The games' residuals, those of ``backup.residuals``: one sweep (compiled where the
-    kernel is) from the tables' values, given (as :func:`tables` returns them) or computed."""
+    """Backup.residuals: one sweep (compiled where the kernel is) from the tables' values,
+    given (as :func:`tables` returns them) or computed."""
     v_low, v_high = backup.values(q_low, q_high) if values is None else values
     return backup.step(v_low, v_high, q_low, q_high, tables=False).change
 
 
+class Tables(NamedTuple):
+    """The games' tables, their values (:meth:`Backup.values`), and which value indices (the
+    step counts, then never) the pairs of each class of :func:`cell_classes` take, a row per
+    class (:func:`tables`)."""
+
+    q_low: np.ndarray
+    q_high: np.ndarray
+    v_low: np.ndarray
+    v_high: np.ndarray
+    seen_low: np.ndarray  # (2, n_value) bool
+    seen_high: np.ndarray  # (3, n_value) bool
+
+
+def cell_classes(abst: Abstraction) -> tuple[np.ndarray, np.ndarray]:
+    """Each cell's class for :func:`game_residuals`, (low, high), uint8 (n_cells,).
+
+    Low: 1 for the cells the worst-case game solves (neither terminal nor meeting an avoid
+    box), whose terminal value (+inf, or 0 where they meet the goal) lies above any backup,
+    else 0. High: 1 for the non-terminal cells the best-case game solves with no terminal value
+    (-inf), 2 for those that meet an avoid box (``v_avoid``, which is ``never``), else 0.
+    """
+    live = ~abst.terminal
+    low = (live & ~abst.avoid_meets).view(np.uint8)
+    solved = live & ~abst.goal_meets  # at the goal in q_high: goal_meets & ~avoid_inside
+    high = solved.view(np.uint8) + (solved & abst.avoid_meets).view(np.uint8)
+    return low, high
+
+
 def tables(backup: Backup, low_steps: np.ndarray, high_steps: np.ndarray,
-           value: np.ndarray) -> tuple[np.ndarray, ...]:
+           value: np.ndarray) -> Tables:
     """The games' tables from their pairs' steps (``value[t]`` for t steps, its last entry for
     -1: never; 0 at the goal), and their values as :meth:`Backup.values` gives them (OUTSIDE
     worth ``v_out``, GOAL 0): in one pass by ``game_tables`` of the compiled kernel, else in
@@ -259,21 +289,71 @@ def tables(backup: Backup, low_steps: np.ndarray, high_steps: np.ndarray,
     shape = (abst.n_cells, abst.n_inputs)
     at_low = abst.goal_inside & ~abst.avoid_meets
     at_high = abst.goal_meets & ~abst.avoid_inside
+    classes = cell_classes(abst)
+    seen = (np.zeros((2, value.size), bool), np.zeros((3, value.size), bool))
     lib = kernel()
     if lib is None:
         q_low = value[low_steps].reshape(shape)
         q_low[at_low] = 0.0
         q_high = value[high_steps].reshape(shape)
         q_high[at_high] = 0.0
-        return q_low, q_high, *backup.values(q_low, q_high)
+        for mark, cls, steps in zip(seen, classes, (low_steps, high_steps)):
+            mark[np.repeat(cls, abst.n_inputs), steps] = True  # -1: the last index, never
+        return Tables(q_low, q_high, *backup.values(q_low, q_high), *seen)
     q_low, q_high = np.empty(shape), np.empty(shape)
     v_low, v_high = np.empty(abst.n_cells + 2), np.empty(abst.n_cells + 2)
     lib.game_tables(_i64(abst.n_cells), _i64(abst.n_inputs), _data(low_steps),
                     _data(high_steps), _data(np.ascontiguousarray(value, float)),
                     _i64(value.size), _data(at_low.view(np.uint8)),
-                    _data(at_high.view(np.uint8)), _data(np.array([backup.terminal.v_out, 0.0])),
-                    _data(q_low), _data(q_high), _data(v_low), _data(v_high))
-    return q_low, q_high, v_low, v_high
+                    _data(at_high.view(np.uint8)), *map(_data, classes),
+                    _data(np.array([backup.terminal.v_out, 0.0])), _data(q_low), _data(q_high),
+                    _data(v_low), _data(v_high), *(_data(m.view(np.uint8)) for m in seen))
+    return Tables(q_low, q_high, v_low, v_high, *seen)
+
+
+def game_residuals(backup: Backup, cost: float, value: np.ndarray,
+                   solved: Tables) -> tuple[float, float]:
+    """The residuals of the games' tables, as one sweep (:func:`_residuals`) gives them or
+    above, without the sweep over every transition.
+
+    In the games' fixed points, a pair the worst-case game solves in t >= 1 steps has
+    successors that take at most t - 1 steps, one of them exactly t - 1, and one it never
+    solves has a successor worth ``never``; in the best case, at least t - 1 with one exactly,
+    and only successors worth ``never``. Where ``w`` (0 at step 0, then ``value``) decreases
+    with the steps and stays above ``never``, the least (greatest) successor value of such a
+    pair is ``w[t - 1]`` (``never``), and its backup is ``cost + gamma w[t - 1]`` rounded down
+    (up), combined with its cell's terminal value (:func:`cell_classes`): one number per step
+    count and class, the sweep's. The worst-case game's unsolved non-terminal cells that meet
+    an avoid box hold ``never``, their terminal value, whose combination with any backup lies
+    in [min(never, b), never], b the backup of ``never``: their term is bounded by that of
+    ``never``. The best-case game's cells at the goal hold 0, their terminal value, above any
+    backup where the backup of 0 is negative. Terminal cells are backed up one by one
+    (:meth:`Backup.targets`). Where ``w`` does not decrease (or a backup of 0 is not negative),
+    the sweep runs. tests/test_game_tables.py checks the result against the
+    sweep's."""
+    q_low, q_high, v_low, v_high, seen_low, seen_high = solved
+    never = value[-1]
+    w = value.copy()
+    w[0] = 0.0  # the goal's cells and GOAL
+    gamma = np.float64(backup.gamma)
+    if not (np.all(w[1:-1] <= w[:-2]) and np.all(w[:-1] >= never)
+            and up(cost + up(gamma * 0.0)) < 0):  # a backup at the goal stays below 0
+        return _residuals(backup, q_low, q_high, (v_low, v_high))
+    before = np.append(np.append(np.nan, w[:-2]), never)  # the successor value at index t
+    with np.errstate(invalid="ignore"):
+        low_t = down(cost + down(gamma * before))
+        high_t = up(cost + up(gamma * before))
+    abst = backup.abstraction
+    cells = np.flatnonzero(abst.terminal)
+    pairs = (cells[:, None] * abst.n_inputs + np.arange(abst.n_inputs)).reshape(-1)
+    low, high = backup.targets(pairs, v_low, v_high)
+    ring = bool((abst.avoid_meets & ~abst.terminal).any())
+    low_got = [low, low_t[seen_low[1]], np.minimum(never, low_t[-1:]) if ring else []]
+    low_want = [q_low.reshape(-1)[pairs], value[seen_low[1]], [never] if ring else []]
+    high_got = [high, high_t[seen_high[1]], np.maximum(never, high_t[seen_high[2]])]
+    high_want = [q_high.reshape(-1)[pairs], value[seen_high[1]], value[seen_high[2]]]
+    return (max_change(np.concatenate(low_got), np.concatenate(low_want)),
+            max_change(np.concatenate(high_got), np.concatenate(high_want)))
 
 
 kernel = solve_kernel
@@ -306,8 +386,9 @@ def solve_game(backup: Backup, cost: float, init: float, progress: Progress | No
     # pairs, on fewer of them), and the worst value last, where step -1 reads it.
     top = int(max(low_steps.max(), high_steps.max(), 0))
     value = np.append(steps_value(np.arange(top + 1), cost, gamma), backup.terminal.v_out)
-    q_low, q_high, v_low, v_high = tables(backup, low_steps, high_steps, value)
-    res_low, res_high = _residuals(backup, q_low, q_high, (v_low, v_high))
+    solved = tables(backup, low_steps, high_steps, value)
+    res_low, res_high = game_residuals(backup, cost, value, solved)
+    q_low, q_high = solved.q_low, solved.q_high
     if progress is not None:
         progress(1, 1)
     longest = int(max(low_cells.max(), high_cells.max(), 0))
