@@ -90,24 +90,27 @@ def in_process(model: certq.Model, method: str, repeats: int, scots: list) -> di
 
 def solve_parts(abst: certq.Abstraction, repeats: int) -> dict:
     """Least CPU seconds of each step of the games' solve (certq/solvers/games.py), run one
-    by one as ``solve_game`` runs them: the relation read backwards, the worst-case and the
-    best-case game, the tables from the steps, and their residuals (derived, and by the sweep
-    they equal, for comparison)."""
+    by one as ``solve_game`` runs them: the worst-case and the best-case game, the tables from
+    the steps and their residuals; beside them, in parentheses, the relation read backwards,
+    which ``abstract`` builds (its time is in the build's), and the sweep over every
+    transition that the residuals once took."""
     backup = Backup(abst, GAMMA)
     best: dict[str, float] = {}
     for _ in range(repeats):
         times = {}
-        times["relation read backwards"], rev = cpu(lambda: games.Reverse(
-            abst.indptr, abst.indices, abst.n_cells, abst.n_inputs))
+        times["(relation read backwards, in the build)"], rev = cpu(
+            lambda: certq.abstraction.Reverse(abst.indptr, abst.indices, abst.n_cells,
+                                              abst.n_inputs))
         times["worst-case game"], (low, _) = cpu(lambda: games.worst_case(abst, rev))
         times["best-case game"], (high, _) = cpu(lambda: games._best_case(abst, rev))
         top = int(max(low.max(), high.max(), 0))
         value = np.append(games.steps_value(np.arange(top + 1), -1.0, GAMMA),
                           backup.terminal.v_out)
         times["tables and values"], out = cpu(lambda: games.tables(backup, low, high, value))
-        times["residuals"], _ = cpu(lambda: games.game_residuals(backup, -1.0, value, out))
-        times["(residual sweep)"], _ = cpu(lambda: games._residuals(backup, out[0], out[1],
-                                                                     out[2:4]))
+        times["residuals from the steps"], _ = cpu(
+            lambda: games.game_residuals(backup, -1.0, value, out))
+        times["(a residual sweep, not run)"], _ = cpu(
+            lambda: games._residuals(backup, out.q_low, out.q_high, (out.v_low, out.v_high)))
         best = {k: min(v, best.get(k, v)) for k, v in times.items()}
     return best
 
@@ -200,9 +203,12 @@ stored:
 {parts}
 | SCOTS v0.2, synthesis | {ref['solve']:.3f} |
 
-The relation read backwards and the residual sweep each pass over all
-{best['transitions']:,} stored transitions, and the two games walk the reversed relation;
-SCOTS builds its predecessor lists during its abstraction and solves one game.
+`abstract` reads the relation backwards once it is built, when the reward is one negative
+constant (the games' condition), as SCOTS's abstraction builds its predecessor lists: that
+pass over the {best['transitions']:,} stored transitions is in the build column. The two
+games walk the reversed relation, and the residuals come from the step counts, one backup per
+step count and kind of cell (`games.game_residuals`, equal to a sweep's), not from a sweep
+over every transition.
 
 In {len(fresh_runs)} fresh processes (`python -c`: imports, model, build, solve; kernels loaded
 from the cache), build plus solve took {min(walls):.2f} to {max(walls):.2f} s wall and

@@ -14,7 +14,8 @@ from test_safety import _random_relation
 import certq
 from certq.model.catalog import load_model
 from certq.solution.bellman import Backup
-from certq.solvers import Reverse, games, solve, steps_value
+from certq.abstraction import Reverse
+from certq.solvers import games, solve, steps_value
 
 THREE = [[-1.0], [0.0], [1.0]]
 

@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 
 import certq
+from certq.native import disabled, enabled
 from certq.solution.bellman import Backup
 from certq.model.catalog import load_model
-from certq.solvers import SOLVERS, Reverse, game_cost, solve, steps_value
+from certq.abstraction import Reverse
+from certq.solvers import SOLVERS, game_cost, solve, steps_value
 from certq.solvers import games as game_module
 
 THREE = [[-1.0], [0.0], [1.0]]
@@ -191,7 +193,8 @@ def test_layers_of_a_hand_made_relation(monkeypatch):
 
     def games(layout=None):
         rev = Reverse(indptr, indices, 2, 2, layout)
-        return rev.layers(start, solvable, last=True), rev.layers(start, solvable, last=False)
+        return (game_module.layers(rev, start, solvable, last=True),
+                game_module.layers(rev, start, solvable, last=False))
 
     runs = [_numpy_path(monkeypatch, games)]
     if game_module.kernel() is not None:
@@ -229,8 +232,8 @@ def test_a_pair_with_more_successors_than_uint16_counts(fan_out, monkeypatch):
     start, solvable = np.zeros(n_cells, bool), np.ones(n_cells, bool)
 
     def worst(layout=None):
-        return Reverse(indptr, indices.astype(np.int32), n_cells, 1, layout).layers(
-            start, solvable, last=True)[0]
+        rev = Reverse(indptr, indices.astype(np.int32), n_cells, 1, layout)
+        return game_module.layers(rev, start, solvable, last=True)[0]
 
     runs = [_numpy_path(monkeypatch, worst)]
     if game_module.kernel() is not None:
@@ -462,3 +465,18 @@ def test_method_is_the_deprecated_name_of_solver(vdp_abst):
     np.testing.assert_array_equal(old.q_high, new.q_high)
     with pytest.raises(TypeError, match="give solver= only"):
         solve(vdp_abst, 0.9, solver="vi", method="vi")
+
+
+def test_the_build_reads_the_relation_backwards_where_the_games_apply(vdp_abst):
+    """abstract() builds the reverse relation with the relation when the reward is one
+    negative constant (the games' condition), solve reuses it, and each native setting gets
+    its own (a compiled one holds int32 counts that numpy's games do not read)."""
+    abst = certq.abstract(load_model("mountain_car_gym"), cells=[30, 20], input_values=THREE)
+    assert list(abst.__dict__["_reverse"]) == [enabled()]
+    assert "_reverse" not in vdp_abst.__dict__ and vdp_abst.constant_cost[0] is None
+    rev = abst.reverse()
+    assert solve(abst, 0.9).solver == "game" and abst.reverse() is rev
+    with disabled():
+        twin = abst.reverse()
+        assert not twin.compiled and twin is not rev
+        assert solve(abst, 0.9).solver == "game"

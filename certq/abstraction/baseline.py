@@ -12,7 +12,8 @@ import time
 import numpy as np
 
 from certq.abstraction.grid import OUTSIDE, Grid, InputSet
-from certq.abstraction.relation import Abstraction, index_type
+from certq.abstraction.csr import index_type
+from certq.abstraction.relation import Abstraction
 from certq.model import Model
 
 BASELINE_METHODS = ("centre",)

@@ -24,7 +24,8 @@ from certq.abstraction.baseline import BASELINE_METHODS, centre_abstraction
 from certq.abstraction.enclosures import (METHODS, Ball, ball_constants, reward_bounds,
                                           successor_boxes)
 from certq.abstraction.grid import Grid, InputSet, box_inside, box_meets
-from certq.abstraction.relation import Abstraction, Piece, index_type
+from certq.abstraction.csr import index_type
+from certq.abstraction.relation import Abstraction, Piece
 from certq.abstraction.slab import Slab
 from certq.abstraction.successors import index_ranges, write_ids
 from certq.model import Model
@@ -75,12 +76,15 @@ def abstract(model: Model, cells: object = None, *, widths: object = None,
     goal_inside, goal_meets, avoid_inside, avoid_meets = _terminal_cells(model, grid)
     builder, info = _builder(model, grid, inp, enclosure, lipschitz)
     piece = _run(builder, goal_inside | avoid_inside, memory_limit, elsewhere, client, progress)
-    return Abstraction(model=model, grid=grid, inputs=inp, method=enclosure, indptr=piece.indptr,
+    abst = Abstraction(model=model, grid=grid, inputs=inp, method=enclosure, indptr=piece.indptr,
                        indices=piece.indices, g_low=piece.g_low, g_high=piece.g_high,
                        goal_inside=goal_inside, goal_meets=goal_meets,
                        avoid_inside=avoid_inside, avoid_meets=avoid_meets,
-                       lipschitz=info.get("lipschitz"),
-                       build_seconds=time.perf_counter() - t0, info=info)
+                       lipschitz=info.get("lipschitz"), info=info)
+    if abst.constant_cost[0] is not None:  # the games will read the relation backwards
+        abst.reverse()
+    abst.build_seconds = time.perf_counter() - t0
+    return abst
 
 
 def _written(old_value: object, old: str, new: str) -> str:

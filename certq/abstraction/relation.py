@@ -1,5 +1,5 @@
-"""The finite symbolic model Sigma_D as data: the relation and the reward bounds, and the CSR
-helpers that the stages reading it share.
+"""The finite symbolic model Sigma_D as data: the relation, the reward bounds and, for the
+games, the relation read backwards (:mod:`certq.abstraction.reverse`).
 
 The relation is an int32 CSR array over the pairs, pair p = cell * n_inputs + input. Two
 pseudo-successors are stored after the cells of a pair: ``n_cells`` (OUTSIDE, the successor box
@@ -17,7 +17,9 @@ from functools import cached_property
 
 import numpy as np
 
+from certq import native
 from certq.abstraction.enclosures import METHODS
+from certq.abstraction.reverse import Reverse
 from certq.abstraction.grid import GOAL, OUTSIDE, Grid, InputSet
 from certq.model import Model
 
@@ -124,6 +126,41 @@ class Abstraction:
         return self.g_low, self.g_high
 
     @cached_property
+    def constant_cost(self) -> tuple[float | None, str]:
+        """The reward c < 0 of every non-terminal pair when both bounds are that constant and
+        every such pair has successors, the condition the time-to-goal games put on the
+        relation (certq.solvers.games adds the discount's); else (None, why not)."""
+        live = ~self.terminal
+        if not live.any():
+            return None, "every cell is terminal"
+        dead = self.terminal[:, None]  # masks, not copies of the live rows: cheaper
+
+        def holds(where: np.ndarray) -> bool:
+            """Whether a (n_cells, n_inputs) mask holds on every live pair; in place, as at
+            1e7 pairs each temporary is fresh memory."""
+            where |= dead
+            return bool(where.all())
+
+        c = float(self.g_low[np.argmax(live), 0])
+        if not (c < 0 and holds(self.g_low == c) and holds(self.g_high == c)):
+            return None, ("the reward bounds are not one negative constant on every "
+                          "non-terminal pair")
+        if not holds((self.indptr[1:] != self.indptr[:-1]).reshape(dead.size, -1)):
+            return None, "some non-terminal pair has no successors"
+        return c, ""
+
+    def reverse(self) -> Reverse:
+        """The relation read backwards (:class:`Reverse`), built on first use with the
+        compiled kernel or numpy, whichever :mod:`certq.native` offers then, and kept for
+        each. :func:`certq.abstract` builds it with the relation when the games apply
+        (:attr:`constant_cost`), as SCOTS's abstraction stores its predecessor lists."""
+        kept = self.__dict__.setdefault("_reverse", {})
+        key = native.enabled()
+        if key not in kept:
+            kept[key] = Reverse(self.indptr, self.indices, self.n_cells, self.n_inputs)
+        return kept[key]
+
+    @cached_property
     def digest(self) -> str:
         """A hash of everything that defines the abstraction, for matching saved solutions."""
         h = hashlib.sha256()
@@ -140,13 +177,6 @@ class Abstraction:
                 f"transitions={self.n_transitions}, {self.nbytes / 2**20:.1f} MiB)")
 
 
-def concat_ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """The index ranges [starts[i], starts[i] + counts[i]) concatenated: the entries of a set
-    of CSR rows, in one array operation."""
-    first = np.cumsum(counts) - counts
-    return np.repeat(starts - first, counts) + np.arange(int(np.sum(counts)))
-
-
 @dataclass(frozen=True)
 class Piece:
     """The CSR relation (``indptr`` from 0) and reward bounds of the pairs of a range of rows."""
@@ -155,8 +185,3 @@ class Piece:
     indices: np.ndarray
     g_low: np.ndarray  # (cells of the rows, n_inputs)
     g_high: np.ndarray
-
-
-def index_type(total: int) -> type:
-    """The dtype of ``indptr`` for a relation of ``total`` stored transitions."""
-    return np.int32 if total < 2**31 - 1 else np.int64

@@ -1,16 +1,18 @@
 """Compile small C kernels at run time and load them with ctypes, with a cache on disk.
 
 This folder holds the kernels' sources: ``rounding.h`` (the outward rounding every kernel
-shares), ``interval.c`` (the interval rules that :mod:`certq.inclusion.codegen` writes tapes
-against), ``affine.c`` and ``successors.c`` (the abstraction's build), ``solve_kernel.c``,
-``safety_kernel.c`` and ``learn_kernel.c`` (the solvers). Each has a numpy twin in the stage
+shares), ``csr.h`` (the relation's row pointers), ``interval.c`` (the interval rules that
+:mod:`certq.inclusion.codegen` writes tapes against), ``affine.c``, ``successors.c`` and
+``reverse_kernel.c`` (the abstraction's build and the relation read backwards),
+``solve_kernel.c``, ``safety_kernel.c``, ``product_kernel.c`` and ``learn_kernel.c`` (the
+solvers). Each has a numpy twin in the stage
 that uses it, and a test that the two agree bit for bit.
 
 certq writes a few hot loops (interval tapes, the learning step) in C when a C compiler is on
 the machine, and keeps their numpy versions as the fallback: :func:`load` returns None when
 compilation is switched off (``CERTQ_NATIVE=0``), when no compiler is found, or when it fails.
-Every source is compiled after ``certq/native/rounding.h``, what all kernels share: the one-ulp
-outward rounding (``up``, ``down``) and the NaN-propagating minimum and maximum. Compiled
+Every source is compiled after ``rounding.h`` and ``csr.h``, what all kernels share: the one-ulp
+outward rounding (``up``, ``down``), the NaN-propagating minimum and maximum, and ``row``. Compiled
 objects are cached under ``CERTQ_CACHE`` (default ``~/.cache/certq``) by a hash of the source
 and flags, so each kernel is compiled once per machine.
 
@@ -89,8 +91,8 @@ def _file_kernel(filename: str) -> ctypes.CDLL | None:
 
 
 def load(source: str, name: str = "kernel") -> ctypes.CDLL | None:
-    """The shared library built from C ``source``, after certq/native/rounding.h (the one-ulp
-    rounding every kernel shares), or None (see the module docstring)."""
+    """The shared library built from C ``source``, after rounding.h and csr.h (what every
+    kernel shares), or None (see the module docstring)."""
     if not enabled():
         return None
     source = _prelude() + source
@@ -111,7 +113,7 @@ def load(source: str, name: str = "kernel") -> ctypes.CDLL | None:
 
 @lru_cache(maxsize=1)
 def _prelude() -> str:
-    return read_source("rounding.h") + "\n"
+    return read_source("rounding.h") + "\n" + read_source("csr.h") + "\n"
 
 
 @lru_cache(maxsize=None)

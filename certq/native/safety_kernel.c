@@ -16,10 +16,6 @@
  * frontier and next (n_cells each). */
 #include <stdint.h>
 
-static inline int64_t row(const void *indptr, int64_t wide, int64_t p) {
-    return wide ? ((const int64_t *)indptr)[p] : (int64_t)((const int32_t *)indptr)[p];
-}
-
 /* One game's elimination from pending (set) and lost (updated); returns its rounds. */
 static int64_t eliminate(int64_t n_cells, int64_t n_in, const int64_t *ptr,
                          const int32_t *pairs, int32_t *pending, uint8_t *lost,

@@ -18,7 +18,7 @@ import numpy as np
 
 from certq import native
 from certq._checks import check_gamma
-from certq.abstraction import Abstraction, concat_ranges
+from certq.abstraction import Abstraction, c_relation, concat_ranges
 from certq.inclusion import down, up
 
 
@@ -343,15 +343,6 @@ def _first_extreme(abst: Abstraction, pairs: np.ndarray, v: np.ndarray, reduce) 
 def solve_kernel() -> ctypes.CDLL | None:
     """The compiled ``solve_kernel.c``, or None (no C compiler, or ``CERTQ_NATIVE=0``)."""
     return native.kernel("solve_kernel.c")
-
-
-def c_relation(indptr: np.ndarray, indices: np.ndarray) -> tuple[object, object, object]:
-    """The kernels' three arguments for a CSR relation: its row pointers as stored if int32
-    or int64 (no copy of a large array), whether they are int64, and int32 successors."""
-    if indptr.dtype != np.int32:
-        indptr = indptr.astype(np.int64, copy=False)
-    return (_pointer(np.ascontiguousarray(indptr)), _i64(indptr.dtype == np.int64),
-            _pointer(np.ascontiguousarray(indices, np.int32)))
 
 
 def _contiguous(a: np.ndarray) -> np.ndarray:

@@ -29,11 +29,11 @@ class Solution:
 
     ``residual_low`` / ``residual_high`` are max |q - T q| for each table (exact Bellman
     operators of docs/abstraction.md), or a bound on it: a few ulps for fixed points found by a
-    game (derived from its step counts), the last change for value iteration. ``sound_low`` / ``sound_high`` move the tables outward by
-    residual / (1 - gamma), which makes them bounds of the exact fixed points whatever solver
-    produced them. ``iterations`` counts sweeps (``"vi"``, ``"strategy"``), the longest time to
-    the goal (``"game"``), the rounds of the safety games (``"safety"``) or table updates
-    (learning).
+    game (derived from its step counts), the last change for value iteration. ``sound_low`` /
+    ``sound_high`` move the tables outward by residual / (1 - gamma), which makes them bounds of
+    the exact fixed points whatever solver produced them. ``iterations`` counts sweeps
+    (``"vi"``, ``"strategy"``), the longest time to the goal (``"game"``), the rounds of the
+    safety games (``"safety"``) or table updates (learning).
 
     The safety games' tables (``solver == "safety"``) hold 0 and the failure value; they are
     exact fixed points of the safety operators (docs/abstraction.md, "Safety"), residuals 0.

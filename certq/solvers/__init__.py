@@ -6,7 +6,7 @@ Uses: certq.solution (the Solution they fill, the Bellman operators), certq.abst
 certq.native (the compiled sweeps and learning steps).
 """
 
-from certq.solvers.games import Reverse, game_cost, policy_steps, steps_value, worst_case
+from certq.solvers.games import game_cost, policy_steps, steps_value, worst_case
 from certq.solvers.learning import kernel_available, learn, learn_uniform
 from certq.solvers.names import LEARNERS, OBJECTIVES, SOLVERS, SOUND_SOLVERS
 from certq.solvers.product import product_game, reach_stay
@@ -14,6 +14,6 @@ from certq.solvers.recurrence import recurrence
 from certq.solvers.safety import failure_value
 from certq.solvers.value_iteration import solve
 
-__all__ = ["LEARNERS", "OBJECTIVES", "SOLVERS", "SOUND_SOLVERS", "Reverse", "failure_value",
+__all__ = ["LEARNERS", "OBJECTIVES", "SOLVERS", "SOUND_SOLVERS", "failure_value",
            "game_cost", "kernel_available", "learn", "learn_uniform", "policy_steps",
            "product_game", "reach_stay", "recurrence", "solve", "steps_value", "worst_case"]

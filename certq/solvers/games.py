@@ -22,38 +22,24 @@ from __future__ import annotations
 
 import ctypes
 import math
-from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
 
 from certq._checks import Progress
-from certq.abstraction import Abstraction, concat_ranges
+from certq.abstraction import Abstraction, Reverse, concat_ranges
 from certq.inclusion import down, up
-from certq.solution import Backup, Solution, c_relation, max_change, solve_kernel
+from certq.solution import Backup, Solution, max_change, solve_kernel
 
 
 def game_cost(backup: Backup) -> tuple[float | None, str]:
-    """The constant cost c < 0 when the games solve the tables exactly, else (None, why not)."""
+    """The constant cost c < 0 when the games solve the tables exactly, else (None, why not):
+    the relation's condition (:attr:`Abstraction.constant_cost`), and the outside and avoid
+    values c / (1 - gamma), "as bad as anything"."""
     abst = backup.abstraction
-    live = ~abst.terminal
-    if not live.any():
-        return None, "every cell is terminal"
-    dead = abst.terminal[:, None]  # masks, not copies of the live rows: cheaper
-
-    def holds(where: np.ndarray) -> bool:
-        """Whether a (n_cells, n_inputs) mask holds on every live pair; in place, as at 1e7
-        pairs each temporary is fresh memory."""
-        where |= dead
-        return bool(where.all())
-
-    c = float(abst.g_low[np.argmax(live), 0])
-    if not (c < 0 and holds(abst.g_low == c) and holds(abst.g_high == c)):
-        return None, ("the reward bounds are not one negative constant on every non-terminal "
-                      "pair")
-    has_successors = (abst.indptr[1:] != abst.indptr[:-1]).reshape(dead.size, -1)
-    if not holds(has_successors):
-        return None, "some non-terminal pair has no successors"
+    c, why = abst.constant_cost
+    if c is None:
+        return None, why
     worst = c / (1.0 - backup.gamma)
     term = backup.terminal
     if term.v_out != worst:
@@ -71,138 +57,48 @@ def steps_value(steps: np.ndarray, cost: float, gamma: float) -> np.ndarray:
     return cost * -np.expm1(np.asarray(steps, float) * math.log(gamma)) / (1.0 - gamma)
 
 
-class Reverse:
-    """The relation read backwards, the predecessor pairs of each successor id (cells, then
-    OUTSIDE and GOAL), with the layers of the two games on it. certq.certificate.reach runs the
-    worst case on the relation of a fixed policy (one input per cell).
+def layers(rev: Reverse, start: np.ndarray, solvable: np.ndarray,
+           last: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Steps to the goal of every pair (int32) and cell (int64) in one game (-1: never).
 
-    Two layouts; ``pending`` counts the successors of each pair in both.
-
-    * ``"entries"``, a CSR: ``pairs[ptr[v]:ptr[v + 1]]`` lists the pairs of successor v in
-      increasing order, one per entry of the relation (4 bytes each). Compiled by a counting
-      sort where :func:`kernel` finds a compiler, else by numpy's sort: the same arrays.
-    * ``"records"`` (compiled only): in ``ptr[v]:ptr[v + 1]``, records (``blocks``, ``masks``)
-      of 64 consecutive pairs and a bit per pair that lists v, 12 bytes however many of the 64
-      do, and 24 while they are built (in block order, then by node). Repeated successors count
-      once in ``pending``.
-
-    By default the kernel takes records when a sample of blocks shows more than
-    ``RECORD_ENTRIES`` entries per record: there their 24 bytes cost less than 4 an entry,
-    and the games walk fewer steps (SCOTS's vehicle: 7, a cell's 49 inputs share successors).
-    Else entries (cart-pole: 2). Both give the same games. Pair ids are int32: at most
-    2**31 - 1 pairs.
+    ``start`` (n_cells,) marks the cells resolved at step 0 (GOAL is too), ``solvable``
+    the cells whose pairs may resolve: when their last successor is (``last``, the worst
+    case) or their first (the best case). A cell is resolved with its first pair.
     """
-
-    RECORD_ENTRIES = 6
-    SAMPLE_BLOCKS = 512
-
-    def __init__(self, indptr: np.ndarray, indices: np.ndarray, n_cells: int, n_in: int,
-                 layout: str | None = None) -> None:
-        n_pairs, n_nodes = indptr.size - 1, n_cells + 2
-        if n_pairs > np.iinfo(np.int32).max:
-            raise ValueError(f"{n_pairs:,} pairs: the games index pairs with int32")
-        self.n_cells, self.n_in, self.n_pairs = n_cells, n_in, n_pairs
-        self._kernel = kernel()
-        if layout not in (None, "entries", "records") or \
-                (layout == "records" and self._kernel is None):
-            raise ValueError(f"layout must be 'entries', 'records' (compiled) or None, "
-                             f"got {layout!r}")
-        self.ptr = np.empty(n_nodes + 1, np.int64)
-        self.pairs: np.ndarray | None = None
-        self.blocks: np.ndarray | None = None
-        self.masks: np.ndarray | None = None
-        if self._kernel is None:
-            # Entries of each pair; int64, where np.subtract.at has its fast loop.
-            self.pending = np.diff(indptr).astype(np.int64)
-            # One sort of (successor, pair) keys; the low bits give the pairs back.
-            bits = max(n_pairs - 1, 1).bit_length()
-            keys = indices.astype(np.int64) << bits
-            keys |= np.repeat(np.arange(n_pairs, dtype=np.int64), self.pending)
-            keys.sort()
-            self.ptr[:] = np.searchsorted(keys, np.arange(n_nodes + 1, dtype=np.int64) << bits)
-            self.pairs = (keys & ((1 << bits) - 1)).astype(np.int32)
-            return
-        relation, lib = c_relation(indptr, indices), self._kernel
-        n_blocks = -(-n_pairs // 64)
-        if layout is None:
-            counts = np.zeros(2, np.int64)
-            lib.sample(_i64(n_pairs), *relation, _i64(n_nodes),
-                       _i64(max(n_blocks // self.SAMPLE_BLOCKS, 1)),
-                       _data(np.empty(n_nodes, np.int32)), _data(counts))
-            layout = "records" if counts[1] > self.RECORD_ENTRIES * counts[0] else "entries"
-        self.pending = np.empty(n_pairs, np.int32)
-        if layout == "entries":
-            self.pairs = np.empty(indices.size, np.int32)
-            lib.entries(_i64(n_pairs), *relation, _i64(n_nodes), _data(self.ptr),
-                        _data(np.empty(n_nodes, np.int64)), _data(self.pairs),
-                        _data(self.pending))
-            return
-        # At most one record per entry: the pages past the records are never touched.
-        node, bits = np.empty(indices.size, np.int32), np.empty(indices.size, np.uint64)
-        ends = np.empty(n_blocks, np.int64)
-        lib.records.restype = ctypes.c_int64
-        n_records = lib.records(
-            _i64(n_pairs), *relation, _i64(n_nodes), _data(np.empty(n_nodes, np.uint64)),
-            _data(np.empty(n_nodes, np.int32)), _data(self.ptr), _data(self.pending),
-            _data(node), _data(bits), _data(ends))
-        self.blocks = np.empty(n_records, np.int32)
-        self.masks = np.empty(n_records, np.uint64)
-        lib.place(_i64(n_blocks), _i64(n_nodes), _data(self.ptr),
-                  _data(np.empty(n_nodes, np.int64)), _data(node), _data(bits), _data(ends),
-                  _data(self.blocks), _data(self.masks))
-
-    @cached_property
-    def _narrow(self) -> bool:
-        """Whether every pair's pending count fits the compiled games' uint16 counters."""
-        return int(self.pending.max(initial=0)) <= np.iinfo(np.uint16).max
-
-    def of(self, nodes: np.ndarray) -> np.ndarray:
-        """Predecessor pairs of a set of nodes, concatenated (with repeats)."""
-        lo = self.ptr[nodes]
-        return self.pairs[concat_ranges(lo, self.ptr[nodes + 1] - lo)]
-
-    def layers(self, start: np.ndarray, solvable: np.ndarray,
-               last: bool) -> tuple[np.ndarray, np.ndarray]:
-        """Steps to the goal of every pair (int32) and cell (int64) in one game (-1: never).
-
-        ``start`` (n_cells,) marks the cells resolved at step 0 (GOAL is too), ``solvable``
-        the cells whose pairs may resolve: when their last successor is (``last``, the worst
-        case) or their first (the best case). A cell is resolved with its first pair.
-        """
-        n_in = self.n_in
-        solvable = np.repeat(solvable, n_in)
-        steps = np.full(self.n_pairs, -1, np.int32)
-        cell_steps = np.full(self.n_cells, -1, np.int64)
-        cell_steps[start] = 0
-        frontier = np.append(np.flatnonzero(start), self.n_cells + 1)
-        if self._kernel is not None:
-            layer = np.empty(self.n_cells + 2, np.int64)
-            layer[:frontier.size] = frontier
-            on_records = self.pairs is None
-            wait = np.empty(self.n_pairs if last or not on_records else 0,
-                            np.uint16 if self._narrow else np.int32)
-            self._kernel.layers(
-                _i64(self.n_pairs), _i64(n_in), _data(self.ptr), _data_or_null(self.pairs),
-                _data_or_null(self.blocks), _data_or_null(self.masks),
-                _data(solvable.view(np.uint8)), _data(self.pending), _i64(last), _data(wait),
-                _i64(self._narrow), _data(np.empty(-(-self.n_pairs // 64) if on_records else 0,
-                                             np.uint64)),
-                _data(steps), _data(cell_steps), _data(layer), _i64(frontier.size),
-                _data(np.empty_like(layer)))
-            return steps, cell_steps
-        pending = self.pending.copy() if last else None
-        t = 0
-        while frontier.size:
-            preds = self.of(frontier)
-            preds = preds[solvable[preds]]
-            if pending is not None:
-                np.subtract.at(pending, preds, 1)
-                pairs = preds[pending[preds] == 0]  # with repeats: the writes are idempotent
-            else:
-                pairs = preds[steps[preds] < 0]
-            t += 1
-            frontier = _resolve(pairs, t, n_in, steps, cell_steps)
+    n_in = rev.n_in
+    solvable = np.repeat(solvable, n_in)
+    steps = np.full(rev.n_pairs, -1, np.int32)
+    cell_steps = np.full(rev.n_cells, -1, np.int64)
+    cell_steps[start] = 0
+    frontier = np.append(np.flatnonzero(start), rev.n_cells + 1)
+    if rev.compiled:
+        layer = np.empty(rev.n_cells + 2, np.int64)
+        layer[:frontier.size] = frontier
+        on_records = rev.pairs is None
+        wait = np.empty(rev.n_pairs if last or not on_records else 0,
+                        np.uint16 if rev.narrow else np.int32)
+        kernel().layers(
+            _i64(rev.n_pairs), _i64(n_in), _data(rev.ptr), _data_or_null(rev.pairs),
+            _data_or_null(rev.blocks), _data_or_null(rev.masks),
+            _data(solvable.view(np.uint8)), _data(rev.pending), _i64(last), _data(wait),
+            _i64(rev.narrow), _data(np.empty(-(-rev.n_pairs // 64) if on_records else 0,
+                                         np.uint64)),
+            _data(steps), _data(cell_steps), _data(layer), _i64(frontier.size),
+            _data(np.empty_like(layer)))
         return steps, cell_steps
+    pending = rev.pending.copy() if last else None
+    t = 0
+    while frontier.size:
+        preds = rev.of(frontier)
+        preds = preds[solvable[preds]]
+        if pending is not None:
+            np.subtract.at(pending, preds, 1)
+            pairs = preds[pending[preds] == 0]  # with repeats: the writes are idempotent
+        else:
+            pairs = preds[steps[preds] < 0]
+        t += 1
+        frontier = _resolve(pairs, t, n_in, steps, cell_steps)
+    return steps, cell_steps
 
 
 def _resolve(pairs: np.ndarray, t: int, n_in: int, steps: np.ndarray,
@@ -218,8 +114,8 @@ def _resolve(pairs: np.ndarray, t: int, n_in: int, steps: np.ndarray,
 def worst_case(abst: Abstraction, rev: Reverse) -> tuple[np.ndarray, np.ndarray]:
     """Steps to the goal each pair of ``rev``, and each cell, guarantees whatever the
     successors (-1: never)."""
-    return rev.layers(abst.goal_inside & ~abst.avoid_meets, ~abst.terminal & ~abst.avoid_meets,
-                      last=True)
+    return layers(rev, abst.goal_inside & ~abst.avoid_meets, ~abst.terminal & ~abst.avoid_meets,
+                  last=True)
 
 
 def policy_steps(abst: Abstraction, policy: np.ndarray) -> np.ndarray:
@@ -240,7 +136,7 @@ def _best_case(abst: Abstraction, rev: Reverse) -> tuple[np.ndarray, np.ndarray]
     """Steps to the goal each pair, and each cell, allows with the luckiest successors
     (-1: never)."""
     at_goal = abst.goal_meets & ~abst.avoid_inside  # worth 0 in q_high: hi_term = 0
-    return rev.layers(at_goal, ~at_goal & ~abst.avoid_inside, last=False)
+    return layers(rev, at_goal, ~at_goal & ~abst.avoid_inside, last=False)
 
 
 def _residuals(backup: Backup, q_low: np.ndarray, q_high: np.ndarray,
@@ -378,10 +274,9 @@ def _i64(n: int) -> ctypes.c_int64:
 def solve_game(backup: Backup, cost: float, init: float, progress: Progress | None) -> Solution:
     """Both fixed points from the two games, and their residuals from one sweep."""
     abst, gamma = backup.abstraction, backup.gamma
-    rev = Reverse(abst.indptr, abst.indices, abst.n_cells, abst.n_inputs)
+    rev = abst.reverse()
     low_steps, low_cells = worst_case(abst, rev)
     high_steps, high_cells = _best_case(abst, rev)
-    del rev  # its pages, freed now, are still warm when the tables take them
     # V of each step count that occurs (the elementwise operations of steps_value on all
     # pairs, on fewer of them), and the worst value last, where step -1 reads it.
     top = int(max(low_steps.max(), high_steps.max(), 0))

@@ -14,7 +14,7 @@ without iterating to a tolerance, by eliminating cells backwards as SCOTS does:
 Each cell joins the frontier once and each entry of the relation is read once, from the
 relation read backwards: time linear in the transitions. ``certq/native/safety_kernel.c``
 reads it backwards and runs both games in one call where a C compiler is found; the numpy
-twin (:class:`certq.solvers.games.Reverse`, vectorised per round of the elimination) gives the
+twin (:class:`certq.abstraction.Reverse`, vectorised per round of the elimination) gives the
 same sets and the same rounds.
 
 The goal plays no role: GOAL (the successor box meets the goal beyond the state box) has left
@@ -38,9 +38,8 @@ import numpy as np
 
 from certq import native
 from certq._checks import Progress
-from certq.abstraction import Abstraction
+from certq.abstraction import Abstraction, Reverse
 from certq.solution import Solution
-from certq.solvers.games import Reverse
 
 
 def failure_value(abst: Abstraction) -> float:
