@@ -222,10 +222,11 @@ def test_both_layouts_play_numpys_games(name, native, monkeypatch, request):
             np.testing.assert_array_equal(got, want)
 
 
-@pytest.mark.parametrize("fan_out", [65_535, 65_536])
+@pytest.mark.parametrize("fan_out", [255, 256, 65_535, 65_536])
 def test_a_pair_with_more_successors_than_uint16_counts(fan_out, monkeypatch):
     """Cell 0 lists the fan_out other cells, each of which lists GOAL: it waits for all of
-    them. The compiled games count on uint16 up to 65,535 successors a pair, on int32 above."""
+    them. The compiled games count on uint8 up to 255 successors a pair, on uint16 up to
+    65,535, on int32 above."""
     n_cells = fan_out + 1
     indptr = np.concatenate([[0], fan_out + np.arange(n_cells)])
     indices = np.concatenate([np.arange(1, n_cells), np.full(fan_out, n_cells + 1)])

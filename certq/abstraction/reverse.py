@@ -98,9 +98,11 @@ class Reverse:
                   _data(self.blocks), _data(self.masks))
 
     @cached_property
-    def narrow(self) -> bool:
-        """Whether every pair's pending count fits the compiled games' uint16 counters."""
-        return int(self.pending.max(initial=0)) <= np.iinfo(np.uint16).max
+    def counter_width(self) -> int:
+        """Bytes of the compiled games' counters, 1, 2 or 4: the narrowest that holds every
+        pair's pending count (half or a quarter of the memory the games walk at random)."""
+        top = int(self.pending.max(initial=0))
+        return 1 if top <= np.iinfo(np.uint8).max else 2 if top <= np.iinfo(np.uint16).max else 4
 
     def of(self, nodes: np.ndarray) -> np.ndarray:
         """Predecessor pairs of a set of nodes, concatenated (with repeats)."""

@@ -26,16 +26,21 @@ static inline void resolve(int64_t p, int64_t t, int64_t n_in, int32_t *steps,
     }
 }
 
-/* Counter p of wait, uint16 if narrow (every count fits: half the memory the games walk at
- * random), else int32. */
-static inline void set_wait(void *wait, int64_t narrow, int64_t p, int32_t n) {
-    if (narrow) ((uint16_t *)wait)[p] = (uint16_t)n;
+/* Counter p of wait, of width bytes: 1 (uint8) or 2 (uint16) where every count fits, which
+ * shrinks the memory the games walk at random, else 4 (int32). */
+static inline void set_wait(void *wait, int width, int64_t p, int32_t n) {
+    if (width == 1) ((uint8_t *)wait)[p] = (uint8_t)n;
+    else if (width == 2) ((uint16_t *)wait)[p] = (uint16_t)n;
     else ((int32_t *)wait)[p] = n;
 }
 
 /* Whether entry of pair p resolves it: its counter is still positive and counts down to 0. */
-static inline int counts_down(void *wait, int64_t narrow, int64_t p) {
-    if (narrow) {
+static inline int counts_down(void *wait, int width, int64_t p) {
+    if (width == 1) {
+        uint8_t *w = (uint8_t *)wait;
+        return w[p] != 0 && --w[p] == 0;
+    }
+    if (width == 2) {
         uint16_t *w = (uint16_t *)wait;
         return w[p] != 0 && --w[p] == 0;
     }
@@ -43,40 +48,16 @@ static inline int counts_down(void *wait, int64_t narrow, int64_t p) {
     return w[p] != 0 && --w[p] == 0;
 }
 
-/* One game, layer by layer from the n_frontier nodes of frontier (resolved at step 0), on the
- * entries layout (pairs) or, with pairs NULL, the records layout (block, bits).
- *
- * Only pairs with solvable[p] resolve. In the worst case (last), a pair is resolved when its
- * last successor is: it waits for its pending count of them. In the best case, when its first
- * one is. wait (n_pairs counters, see set_wait) and open (a word per block) are scratch: on
- * entries, wait[p] is what p still waits for (pending, or 1 in the best case; 0 where not
- * solvable), one read per entry; on records, open marks the pairs that still may resolve, and
- * in the worst case wait counts down pending. steps and cell_steps hold -1 where unresolved;
- * frontier and next (scratch) have room for n_cells + 1 nodes. */
-void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *pairs,
-            const int32_t *block, const uint64_t *bits, const uint8_t *solvable,
-            const int32_t *pending, int64_t last, void *wait, int64_t narrow, uint64_t *open,
-            int32_t *steps, int64_t *cell_steps, int64_t *frontier, int64_t n_frontier,
-            int64_t *next) {
-    if (pairs || last)
-        for (int64_t p = 0; p < n_pairs; p++)
-            set_wait(wait, narrow, p, solvable[p] ? (last ? pending[p] : 1) : 0);
-    if (!pairs) {
-        for (int64_t b = 0; 64 * b < n_pairs; b++) open[b] = 0;
-        for (int64_t p = 0; p < n_pairs; p++)
-            open[p / 64] |= (uint64_t)(solvable[p] != 0) << (p % 64);
-    }
-    /* In the worst case a pair that lists a node which never resolves (OUTSIDE, a cell neither
-     * resolved at step 0 nor solvable) never resolves either: close it now, and the layers
-     * count down none of its other successors (SCOTS's vehicle: a quarter of them). */
-    const int64_t n_cells = n_in > 0 ? n_pairs / n_in : 0;
-    for (int64_t v = 0; last && v <= n_cells; v++) {
-        if (v < n_cells && (cell_steps[v] >= 0 || solvable[v * n_in])) continue;
-        for (int64_t r = ptr[v]; r < ptr[v + 1]; r++) {
-            if (pairs) set_wait(wait, narrow, pairs[r], 0);
-            else open[block[r]] &= ~bits[r];
-        }
-    }
+#define ALWAYS_INLINE static inline __attribute__((always_inline))
+
+/* The layers of one game from the n_frontier nodes of frontier, as layers() describes them;
+ * the layout (entries), the game (last) and the counters' width are constants in each copy
+ * the compiler makes of this. */
+ALWAYS_INLINE void walk(int64_t n_in, const int64_t *ptr, const int32_t *pairs,
+                        const int32_t *block, const uint64_t *bits, void *wait, uint64_t *open,
+                        int32_t *steps, int64_t *cell_steps, int64_t *frontier,
+                        int64_t n_frontier, int64_t *next, const int entries, const int last,
+                        const int width) {
     for (int64_t t = 1; n_frontier > 0; t++) {
         int64_t n_next = 0;
         for (int64_t i = 0; i < n_frontier; i++) {
@@ -86,12 +67,12 @@ void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *pa
             if (i + 16 < n_frontier) __builtin_prefetch(ptr + frontier[i + 16]);
             if (i + 8 < n_frontier) {
                 const int64_t ahead = ptr[frontier[i + 8]];
-                __builtin_prefetch(pairs ? (const void *)(pairs + ahead) : block + ahead);
-                if (!pairs) __builtin_prefetch(bits + ahead);
+                __builtin_prefetch(entries ? (const void *)(pairs + ahead) : block + ahead);
+                if (!entries) __builtin_prefetch(bits + ahead);
             }
             for (int64_t r = ptr[v]; r < ptr[v + 1]; r++) {
-                if (pairs) {
-                    if (counts_down(wait, narrow, pairs[r]))
+                if (entries) {
+                    if (counts_down(wait, width, pairs[r]))
                         resolve(pairs[r], t, n_in, steps, cell_steps, next, &n_next);
                     continue;
                 }
@@ -101,7 +82,7 @@ void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *pa
                 while (m) {
                     const int64_t p = 64 * b + __builtin_ctzll(m);
                     m &= m - 1;
-                    if (!last || counts_down(wait, narrow, p))
+                    if (!last || counts_down(wait, width, p))
                         resolve(p, t, n_in, steps, cell_steps, next, &n_next);
                 }
             }
@@ -111,6 +92,59 @@ void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *pa
         next = swap;
         n_frontier = n_next;
     }
+}
+
+/* One game, layer by layer from the n_frontier nodes of frontier (resolved at step 0), on the
+ * entries layout (pairs) or, with pairs NULL, the records layout (block, bits).
+ *
+ * Only the pairs of the cells with solvable[c] resolve. In the worst case (last), a pair is
+ * resolved when its last successor is: it waits for its pending count of them. In the best
+ * case, when its first one is. wait (n_pairs counters of width bytes, see set_wait) and open
+ * (a word per block) are scratch: on entries, wait[p] is what p still waits for (pending, or 1
+ * in the best case; 0 where not solvable), one read per entry; on records, open marks the
+ * pairs that still may resolve, and in the worst case wait counts down pending. steps and
+ * cell_steps hold -1 where unresolved; frontier and next (scratch) have room for n_cells + 1
+ * nodes. */
+void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *pairs,
+            const int32_t *block, const uint64_t *bits, const uint8_t *solvable,
+            const int32_t *pending, int64_t last, void *wait, int64_t width, uint64_t *open,
+            int32_t *steps, int64_t *cell_steps, int64_t *frontier, int64_t n_frontier,
+            int64_t *next) {
+    const int64_t n_cells = n_in > 0 ? n_pairs / n_in : 0;
+    const int counted = pairs || last, w = (int)width;
+    if (!pairs)
+        for (int64_t b = 0; 64 * b < n_pairs; b++) open[b] = 0;
+    for (int64_t c = 0, p = 0; c < n_cells; c++) {
+        const uint64_t on = solvable[c] != 0;
+        for (int64_t a = 0; a < n_in; a++, p++) {
+            if (counted) set_wait(wait, w, p, on ? (last ? pending[p] : 1) : 0);
+            if (!pairs) open[p >> 6] |= on << (p & 63);
+        }
+    }
+    /* In the worst case a pair that lists a node which never resolves (OUTSIDE, a cell neither
+     * resolved at step 0 nor solvable) never resolves either: close it now, and the layers
+     * count down none of its other successors (SCOTS's vehicle: a quarter of them). */
+    for (int64_t v = 0; last && v <= n_cells; v++) {
+        if (v < n_cells && (cell_steps[v] >= 0 || solvable[v])) continue;
+        for (int64_t r = ptr[v]; r < ptr[v + 1]; r++) {
+            if (pairs) set_wait(wait, w, pairs[r], 0);
+            else open[block[r]] &= ~bits[r];
+        }
+    }
+#define WALK(E, L, W) walk(n_in, ptr, pairs, block, bits, wait, open, steps, cell_steps, \
+                           frontier, n_frontier, next, E, L, W)
+    if (!last && !pairs) WALK(0, 0, 1);  /* records, best case: no counters */
+    else if (!last) WALK(1, 0, 1);       /* entries, best case: counters of 1 */
+    else if (pairs) {
+        if (w == 1) WALK(1, 1, 1);
+        else if (w == 2) WALK(1, 1, 2);
+        else WALK(1, 1, 4);
+    } else {
+        if (w == 1) WALK(0, 1, 1);
+        else if (w == 2) WALK(0, 1, 2);
+        else WALK(0, 1, 4);
+    }
+#undef WALK
 }
 
 /* The two tables of the time-to-goal games from their steps, and their cells' values (solve_game
@@ -175,8 +209,6 @@ static int interleave(int64_t n, const double *v_low, const double *v_high, doub
     }
     return nan;
 }
-
-#define ALWAYS_INLINE static inline __attribute__((always_inline))
 
 /* One outward-rounded backup of pair p of cell s, both tables, from its successor entries
  * lo .. hi, as Backup.sweep and Backup.targets compute it: the least (greatest) successor

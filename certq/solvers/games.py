@@ -66,7 +66,6 @@ def layers(rev: Reverse, start: np.ndarray, solvable: np.ndarray,
     case) or their first (the best case). A cell is resolved with its first pair.
     """
     n_in = rev.n_in
-    solvable = np.repeat(solvable, n_in)
     steps = np.full(rev.n_pairs, -1, np.int32)
     cell_steps = np.full(rev.n_cells, -1, np.int64)
     cell_steps[start] = 0
@@ -75,17 +74,19 @@ def layers(rev: Reverse, start: np.ndarray, solvable: np.ndarray,
         layer = np.empty(rev.n_cells + 2, np.int64)
         layer[:frontier.size] = frontier
         on_records = rev.pairs is None
+        width = rev.counter_width if last else 1  # the best case counts 1 a pair
         wait = np.empty(rev.n_pairs if last or not on_records else 0,
-                        np.uint16 if rev.narrow else np.int32)
+                        {1: np.uint8, 2: np.uint16, 4: np.int32}[width])
         kernel().layers(
             _i64(rev.n_pairs), _i64(n_in), _data(rev.ptr), _data_or_null(rev.pairs),
             _data_or_null(rev.blocks), _data_or_null(rev.masks),
-            _data(solvable.view(np.uint8)), _data(rev.pending), _i64(last), _data(wait),
-            _i64(rev.narrow), _data(np.empty(-(-rev.n_pairs // 64) if on_records else 0,
-                                         np.uint64)),
+            _data(np.ascontiguousarray(solvable).view(np.uint8)), _data(rev.pending),
+            _i64(last), _data(wait), _i64(width),
+            _data(np.empty(-(-rev.n_pairs // 64) if on_records else 0, np.uint64)),
             _data(steps), _data(cell_steps), _data(layer), _i64(frontier.size),
             _data(np.empty_like(layer)))
         return steps, cell_steps
+    solvable = np.repeat(solvable, n_in)
     pending = rev.pending.copy() if last else None
     t = 0
     while frontier.size:
