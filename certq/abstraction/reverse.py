@@ -26,7 +26,8 @@ class Reverse:
     * ``"entries"``, a CSR: ``pairs[ptr[v]:ptr[v + 1]]`` lists the pairs of successor v in
       increasing order, one per entry of the relation (4 bytes each). Compiled by a counting
       sort where ``reverse_kernel.c`` is compiled (:mod:`certq.native`), else by numpy's sort:
-      the same arrays (``pending`` int32 compiled, int64 by numpy; ``compiled`` says which).
+      the same arrays (``pending`` the narrowest of uint8, uint16 and int32 compiled, int64 by
+      numpy; ``compiled`` says which).
     * ``"records"`` (compiled only): in ``ptr[v]:ptr[v + 1]``, records (``blocks``, ``masks``)
       of 64 consecutive pairs and a bit per pair that lists v, 12 bytes however many of the 64
       do, and 24 while they are built (in block order, then by node). Repeated successors count
@@ -82,6 +83,7 @@ class Reverse:
             lib.entries(_i64(n_pairs), *relation, _i64(n_nodes), _data(self.ptr),
                         _data(np.empty(n_nodes, np.int64)), _data(self.pairs),
                         _data(self.pending))
+            self.pending = _narrowest(self.pending)
             return
         # At most one record per entry: the pages past the records are never touched.
         node, bits = np.empty(indices.size, np.int32), np.empty(indices.size, np.uint64)
@@ -96,19 +98,29 @@ class Reverse:
         lib.place(_i64(n_blocks), _i64(n_nodes), _data(self.ptr),
                   _data(np.empty(n_nodes, np.int64)), _data(node), _data(bits), _data(ends),
                   _data(self.blocks), _data(self.masks))
+        self.pending = _narrowest(self.pending)
 
-    @cached_property
+    @property
     def counter_width(self) -> int:
-        """Bytes of the compiled games' counters, 1, 2 or 4: the narrowest that holds every
-        pair's pending count (half or a quarter of the memory the games walk at random)."""
-        top = int(self.pending.max(initial=0))
-        return 1 if top <= np.iinfo(np.uint8).max else 2 if top <= np.iinfo(np.uint16).max else 4
+        """Bytes of the compiled games' counters, 1, 2 or 4, those of ``pending``: the
+        narrowest that holds every pair's count (half or a quarter of the memory the games
+        walk at random)."""
+        return self.pending.itemsize
 
     def of(self, nodes: np.ndarray) -> np.ndarray:
         """Predecessor pairs of a set of nodes, concatenated (with repeats)."""
         lo = self.ptr[nodes]
         return self.pairs[concat_ranges(lo, self.ptr[nodes + 1] - lo)]
 
+
+
+def _narrowest(counts: np.ndarray) -> np.ndarray:
+    """int32 counts as uint8 or uint16 where they all fit, else as they are."""
+    top = int(counts.max(initial=0))
+    for dtype in (np.uint8, np.uint16):
+        if top <= np.iinfo(dtype).max:
+            return counts.astype(dtype)
+    return counts
 
 
 def _data(a: np.ndarray) -> object:

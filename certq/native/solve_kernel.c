@@ -26,8 +26,14 @@ static inline void resolve(int64_t p, int64_t t, int64_t n_in, int32_t *steps,
     }
 }
 
-/* Counter p of wait, of width bytes: 1 (uint8) or 2 (uint16) where every count fits, which
- * shrinks the memory the games walk at random, else 4 (int32). */
+/* Counter p of wait (or of pending), of width bytes: 1 (uint8) or 2 (uint16) where every count
+ * fits, which shrinks the memory the games walk at random, else 4 (int32). */
+static inline int32_t get_wait(const void *wait, int width, int64_t p) {
+    if (width == 1) return ((const uint8_t *)wait)[p];
+    if (width == 2) return ((const uint16_t *)wait)[p];
+    return ((const int32_t *)wait)[p];
+}
+
 static inline void set_wait(void *wait, int width, int64_t p, int32_t n) {
     if (width == 1) ((uint8_t *)wait)[p] = (uint8_t)n;
     else if (width == 2) ((uint16_t *)wait)[p] = (uint16_t)n;
@@ -99,7 +105,8 @@ ALWAYS_INLINE void walk(int64_t n_in, const int64_t *ptr, const int32_t *pairs,
  *
  * Only the pairs of the cells with solvable[c] resolve. In the worst case (last), a pair is
  * resolved when its last successor is: it waits for its pending count of them. In the best
- * case, when its first one is. wait (n_pairs counters of width bytes, see set_wait) and open
+ * case, when its first one is. pending has the width of the worst case's counters (see
+ * set_wait). wait (n_pairs counters of width bytes) and open
  * (a word per block) are scratch: on entries, wait[p] is what p still waits for (pending, or 1
  * in the best case; 0 where not solvable), one read per entry; on records, open marks the
  * pairs that still may resolve, and in the worst case wait counts down pending. steps and
@@ -107,7 +114,7 @@ ALWAYS_INLINE void walk(int64_t n_in, const int64_t *ptr, const int32_t *pairs,
  * nodes. */
 void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *pairs,
             const int32_t *block, const uint64_t *bits, const uint8_t *solvable,
-            const int32_t *pending, int64_t last, void *wait, int64_t width, uint64_t *open,
+            const void *pending, int64_t last, void *wait, int64_t width, uint64_t *open,
             int32_t *steps, int64_t *cell_steps, int64_t *frontier, int64_t n_frontier,
             int64_t *next) {
     const int64_t n_cells = n_in > 0 ? n_pairs / n_in : 0;
@@ -117,7 +124,7 @@ void layers(int64_t n_pairs, int64_t n_in, const int64_t *ptr, const int32_t *pa
     for (int64_t c = 0, p = 0; c < n_cells; c++) {
         const uint64_t on = solvable[c] != 0;
         for (int64_t a = 0; a < n_in; a++, p++) {
-            if (counted) set_wait(wait, w, p, on ? (last ? pending[p] : 1) : 0);
+            if (counted) set_wait(wait, w, p, on ? (last ? get_wait(pending, w, p) : 1) : 0);
             if (!pairs) open[p >> 6] |= on << (p & 63);
         }
     }
