@@ -8,7 +8,6 @@ by numpy.
 from __future__ import annotations
 
 import ctypes
-from functools import cached_property
 
 import numpy as np
 
