@@ -293,7 +293,7 @@ class _Kernel:
         out: list[dict | None] = [None] * len(self.stages)
         for old_inputs, old_values in self._history:
             same = sum(1 << i for i, (new, old) in enumerate(zip(inputs, old_inputs))
-                       if all(np.array_equal(a, b) for a, b in zip(new, old)))
+                       if all(_same_bits(a, b) for a, b in zip(new, old)))
             for si, cone in enumerate(self.stage_cones):
                 if out[si] is None and cone & ~same == 0 and cone != self.cone:
                     out[si] = old_values
@@ -327,3 +327,10 @@ def _header() -> str:
               "HALF_PI": np.pi / 2, "TWO_PI": 2 * np.pi, "SLACK": SLACK}
     defs = "".join(f"#define {k} ({_literal(v)})\n" for k, v in consts.items())
     return defs + native.read_source("interval.c")
+
+
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two float arrays hold the same values bit for bit: a stage is reused only for
+    inputs it would see exactly (not for -0.0 against 0.0), and the bytes of these small
+    arrays compare in a fraction of np.array_equal's time."""
+    return a.shape == b.shape and a.tobytes() == b.tobytes()
