@@ -72,6 +72,9 @@ def in_process(model: certq.Model, method: str, repeats: int, scots: list) -> di
     builds, solves = [], []
     path = scots_side.binary("vehicle")
     for _ in range(repeats):
+        # The last run's relation is let go first, as SCOTS's next run starts afresh: kept, it
+        # made the next build up to 1.5 times slower here (its pages stay taken).
+        abst = sol = None
         b, abst = cpu(lambda: certq.abstract(model, cells=CELLS, input_values=INPUT_VALUES,
                                              enclosure=method))
         s, sol = cpu(lambda: certq.solve(abst, GAMMA))
@@ -179,7 +182,8 @@ OMP_NUM_THREADS=1 CERTQ_SCOTS_BUILD=/tmp/scots-build PYTHONPATH=. \\
 ```
 
 91,035 cells x 49 input values, `solve(abst, {GAMMA})` (solver "{best['solver']}"). CPU seconds
-of this single-threaded process, the least of {repeats} runs for build and for solve; "build +
+of this single-threaded process, the least of {repeats} runs for build and for solve, each run
+after the last one's abstraction is freed (each of SCOTS's runs is a fresh process); "build +
 solve" is the least sum of one run's two; {source}. Python {platform.python_version()}, numpy
 {np.__version__}, {platform.machine()}.
 
