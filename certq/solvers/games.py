@@ -224,17 +224,16 @@ def game_residuals(backup: Backup, cost: float, value: np.ndarray,
     an avoid box hold ``never``, their terminal value, whose combination with any backup lies
     in [min(never, b), never], b the backup of ``never``: their term is bounded by that of
     ``never``. The best-case game's cells at the goal hold 0, their terminal value, above any
-    backup where the backup of 0 is negative. Terminal cells are backed up one by one
-    (:meth:`Backup.targets`). Where ``w`` does not decrease (or a backup of 0 is not negative),
-    the sweep runs. tests/test_game_tables.py checks the result against the
-    sweep's."""
+    backup, which is negative for a cost at most -1e-300. Terminal cells are backed up one by
+    one (:meth:`Backup.targets`). Where ``w`` does not decrease, or the cost is nearer 0, the
+    sweep runs. tests/test_game_tables.py checks the result against the sweep's."""
     q_low, q_high, v_low, v_high, seen_low, seen_high = solved
     never = value[-1]
     w = value.copy()
     w[0] = 0.0  # the goal's cells and GOAL
     gamma = np.float64(backup.gamma)
-    if not (np.all(w[1:-1] <= w[:-2]) and np.all(w[:-1] >= never)
-            and up(cost + up(gamma * 0.0)) < 0):  # a backup at the goal stays below 0
+    # A cost this far from 0 keeps the backup of 0, c + gamma 0 rounded up twice, below 0.
+    if not (np.all(w[1:-1] <= w[:-2]) and np.all(w[:-1] >= never) and cost <= -1e-300):
         return _residuals(backup, q_low, q_high, (v_low, v_high))
     before = np.append(np.append(np.nan, w[:-2]), never)  # the successor value at index t
     with np.errstate(invalid="ignore"):

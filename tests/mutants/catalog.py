@@ -208,8 +208,9 @@ MUTANTS: tuple[Mutant, ...] = (
            twins=True, first=(EXACT,)),
     # ---------------------------------------------------------------------- the games
     Mutant("game-worst-starts-at-meets", "the worst-case game starts from the cells that only "
-           "meet the goal", (Patch(GAMES, "return rev.layers(abst.goal_inside & ~abst.avoid_meets",
-                                   "return rev.layers(abst.goal_meets & ~abst.avoid_meets"),),
+           "meet the goal",
+           (Patch(GAMES, "return layers(rev, abst.goal_inside & ~abst.avoid_meets",
+                  "return layers(rev, abst.goal_meets & ~abst.avoid_meets"),),
            twins=True, first=("tests/test_solve.py",)),
     Mutant("game-worst-is-best", "the worst-case game resolves a pair at its first successor",
            (Patch(GAMES, "last=True)", "last=False)"),), twins=True,

@@ -47,6 +47,7 @@ KILLERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("certq/model/", (SITES, EXACT, "tests/test_model.py", "tests/test_disturbances.py")),
     ("certq/abstraction/", _ABSTRACTION),
     ("certq/solution/", _SOLUTION),
+    ("certq/solvers/games.py", ("tests/test_game_tables.py",) + _SOLUTION),
     ("certq/solvers/", _SOLUTION),
     ("certq/certificate/", _CERTIFICATE),
 )
