@@ -50,7 +50,10 @@ MARKERS = {False: ("<!-- mutants: begin -->", "<!-- mutants: end -->"),
 """The section of docs/testing.md of each family (hand-made, or ``--rounding-calls``)."""
 SITE = Path(__file__).resolve().parent / "site"
 """Holds the ``sitecustomize`` that makes ``certq.models`` the copy's (CERTQ_MUTANT_COPY)."""
-KERNELS = ("successors.c", "solve_kernel.c", "learn_kernel.c", "affine.c", "safety_kernel.c")
+KERNELS = ("successors.c", "solve_kernel.c", "learn_kernel.c", "affine.c", "safety_kernel.c",
+           "product_kernel.c", "reverse_kernel.c")
+"""The kernels compiled from a file each (interval.c is compiled into every tape); the
+headers every kernel is compiled after are rounding.h and csr.h."""
 
 
 @dataclass
@@ -197,7 +200,7 @@ def imports_copy(dest: Path, cache: Path) -> list[str]:
 def compiles(mutant: Mutant, dest: Path, env: dict[str, str]) -> str:
     """Which mutated kernel does not compile ("" if all do): certq would fall back to numpy."""
     names = {Path(f).name for f in mutant.files if f.startswith("certq/native/")}
-    names = set(KERNELS) if "rounding.h" in names else names & set(KERNELS)
+    names = set(KERNELS) if names & {"rounding.h", "csr.h"} else names & set(KERNELS)
     for name in sorted(names):
         check = f"from certq import native; raise SystemExit(native.kernel({name!r}) is None)"
         done = subprocess.run([sys.executable, "-c", check], cwd=dest, env=env,
