@@ -54,6 +54,10 @@ def abstract(model: Model, cells: object = None, *, widths: object = None,
             interval Jacobians over the whole domain.
         memory_limit: bytes the stored relation may take; by default half the machine's
             memory. A larger relation is refused with the estimate, before it is allocated.
+            Where the reward is one negative constant, the relation read backwards for the
+            games (:meth:`Abstraction.reverse`) is built too and comes on top: about as much
+            again (4 bytes an entry, or 12 a record of 64 pairs where a sample shows more
+            than 6 entries a record), plus a count per pair.
         progress: called as ``progress(done, total)`` with pair counts while building.
         backend: ``"numpy"`` builds in this process; ``"dask"`` builds chunks of rows on the
             workers of ``client`` (a ``distributed.Client``; by default a local cluster of two
