@@ -13,9 +13,9 @@ OUTSIDE never resolves, GOAL is resolved at step 0. Both run backwards over the 
 backwards (the predecessor pairs of each successor), layer by layer: in C by
 ``solve_kernel.c`` where a compiler is found (:mod:`certq.native`), else vectorised per layer
 in numpy. Both paths give identical tables; the tables and their cells' values come from the
-steps in one pass (:func:`tables`), and their residuals, those of one sweep
-(:meth:`certq.solution.bellman.Backup.residuals`), from the step counts without the sweep
-(:func:`game_residuals`).
+steps in one pass (:func:`tables`), and their residuals, one sweep's
+(:meth:`certq.solution.bellman.Backup.residuals`) or a bound above it, from the step counts
+without the sweep (:func:`game_residuals`).
 """
 
 from __future__ import annotations
