@@ -141,3 +141,16 @@ def test_an_avoid_border_bounds_the_residual_where_every_other_pair_reaches_the_
     never = sol.backup.terminal.v_out
     assert sol.q_low[150, 0] == never and (sol.q_low[1:150] == -1.0).all()
     assert sol.residual_low >= abs(never - np.nextafter(never, 0))
+
+
+def test_no_term_at_all_still_rounds_0_up_as_the_sweep_does(monkeypatch):
+    """One cell that meets the goal without lying in it: the best case's table has no term
+    (its only live cell holds 0), and the derived residual is 0 rounded up, the sweep's (a
+    red-team finding: it was 0.0, one subnormal below)."""
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    model = certq.Model(x, u, 0.5 * x + 0.1 * u, ([0], [1]), ([-1], [1]), reward=-1.0,
+                        goal=([0.4], [0.6]), name="one_cell")
+    abst = certq.abstract(model, (1,), input_values=THREE)
+    assert abst.goal_meets[0] and not abst.goal_inside[0]
+    _swept_residuals_are_reported(abst, 0.9, monkeypatch)
+    assert solve(abst, 0.9).residual_high == np.nextafter(0.0, 1.0)

@@ -248,8 +248,10 @@ def game_residuals(backup: Backup, cost: float, value: np.ndarray,
     low_want = [q_low.reshape(-1)[pairs], value[seen_low[1]], [never] if ring else []]
     high_got = [high, high_t[seen_high[1]], np.maximum(never, high_t[seen_high[2]])]
     high_want = [q_high.reshape(-1)[pairs], value[seen_high[1]], value[seen_high[2]]]
-    return (max_change(np.concatenate(low_got), np.concatenate(low_want)),
-            max_change(np.concatenate(high_got), np.concatenate(high_want)))
+    # A 0 term on both sides: with no term at all (every live cell at the goal) the result is
+    # still 0 rounded up, as the sweep's is.
+    return (max_change(np.concatenate(low_got + [[0.0]]), np.concatenate(low_want + [[0.0]])),
+            max_change(np.concatenate(high_got + [[0.0]]), np.concatenate(high_want + [[0.0]])))
 
 
 kernel = solve_kernel
