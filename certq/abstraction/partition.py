@@ -1,0 +1,184 @@
+"""An adaptive partition of the state box: a uniform base grid whose cells are split in halves,
+one axis at a time, where a finer abstraction pays.
+
+Every leaf is a cell of the base grid refined 2^l_k times along each axis k (the leaf's levels):
+a cell of the uniform :class:`Grid` with K_k 2^l_k cells along axis k, whose edges are
+fl(lo + (hi - lo) (i / K')). Leaves of different sizes share their common edges as the same
+floats (i 2^l / (K 2^l) is i / K exactly, and every operation rounds monotonically), so the
+leaves tile the box in floats as they do in reals. A point lies in the leaf whose half-open box
+holds it, as :meth:`Grid.cell_of` places points: an interior edge belongs to the cell above it,
+the top of the box to the last cell. :meth:`Partition.meeting` lists the leaves that hold some
+point of a closed box under that rule, the successor sets of an abstraction over the leaves.
+
+The splits form a binary tree over each base cell (its root): node arrays ``axis`` (the axis a
+node is split along, -1 for a leaf), ``levels`` and ``index`` (per axis, the node's level and
+its index in the grid refined to that level) and ``child`` (the lower half; the upper one is
+``child + 1``). A partition is not changed in place: :meth:`Partition.split` returns a new one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from certq.abstraction.csr import concat_ranges
+from certq.abstraction.grid import OUTSIDE, Grid
+
+MAX_LEVEL = 40
+"""Splits of one base cell along one axis at most: 2^40 times the base grid's counts stays an
+exact float (Grid's cells stop at 2^40 too)."""
+
+
+class Partition:
+    """Leaves of dyadic splits of a uniform base grid's cells (see the module docstring)."""
+
+    def __init__(self, base: Grid, axis: np.ndarray, levels: np.ndarray, index: np.ndarray,
+                 child: np.ndarray) -> None:
+        self.base = base
+        self.axis, self.levels, self.index, self.child = axis, levels, index, child
+        self.leaf_nodes = np.flatnonzero(axis < 0)
+        self.leaf_id = np.full(axis.size, -1, np.int64)
+        self.leaf_id[self.leaf_nodes] = np.arange(self.leaf_nodes.size)
+
+    @classmethod
+    def uniform(cls, base: Grid) -> Partition:
+        """The base grid itself: one leaf per base cell, leaf i the base cell i."""
+        n = base.size
+        index = np.stack(np.unravel_index(np.arange(n), base.shape), axis=1).astype(np.int64)
+        return cls(base, np.full(n, -1, np.int8), np.zeros((n, base.dim), np.uint8), index,
+                   np.full(n, -1, np.int64))
+
+    @property
+    def size(self) -> int:
+        """The number of leaves."""
+        return int(self.leaf_nodes.size)
+
+    @property
+    def dim(self) -> int:
+        return self.base.dim
+
+    # ------------------------------------------------------------------ geometry
+    def edge(self, k: int, level: np.ndarray, i: np.ndarray) -> np.ndarray:
+        """Edge i of axis k in the base grid refined 2^level times along it: the float edge
+        :class:`Grid` computes for K_k 2^level cells (its first and last are the box's)."""
+        lo, hi = self.base.lo[k], self.base.hi[k]
+        count = np.float64(self.base.shape[k]) * np.exp2(np.asarray(level, np.float64))
+        i = np.asarray(i, np.float64)
+        e = lo + (hi - lo) * (i / count)
+        return np.where(i == 0, lo, np.where(i == count, hi, e))
+
+    def bounds(self, leaves: object) -> tuple[np.ndarray, np.ndarray]:
+        """Closed boxes (lo, hi) of leaves, each (N, dim): the cells of the refined grids."""
+        nodes = self.leaf_nodes[_ids(leaves, self.size)]
+        lo = np.empty((nodes.size, self.dim))
+        hi = np.empty((nodes.size, self.dim))
+        for k in range(self.dim):
+            level, i = self.levels[nodes, k], self.index[nodes, k]
+            lo[:, k], hi[:, k] = self.edge(k, level, i), self.edge(k, level, i + 1)
+        return lo, hi
+
+    def _middle(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The split axis of internal nodes and the edge between their halves."""
+        k = self.axis[nodes].astype(np.int64)
+        level = self.levels[nodes, k].astype(np.int64) + 1
+        middle = np.empty(nodes.size)
+        for axis in np.unique(k):
+            at = k == axis
+            middle[at] = self.edge(int(axis), level[at], 2 * self.index[nodes[at], axis] + 1)
+        return k, middle
+
+    # -------------------------------------------------------------------- lookup
+    def cell_of(self, X: np.ndarray) -> np.ndarray:
+        """Leaf ids (N,) of the leaves holding the points; OUTSIDE where not in the box."""
+        X = np.atleast_2d(np.asarray(X, float))
+        node = self.base.cell_of(X)
+        inside = np.flatnonzero(node != OUTSIDE)
+        at = node[inside]
+        while True:
+            deeper = self.axis[at] >= 0
+            if not deeper.any():
+                break
+            rows, nodes = inside[deeper], at[deeper]
+            k, middle = self._middle(nodes)
+            at[deeper] = self.child[nodes] + (X[rows, k] >= middle)
+        out = np.full(len(X), OUTSIDE, np.int64)
+        out[inside] = self.leaf_id[at]
+        return out
+
+    def meeting(self, blo: np.ndarray, bhi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The leaves that hold a point of each closed box [blo[j], bhi[j]] (M, dim), as a CSR
+        (indptr (M + 1,), leaf ids in increasing order per box); none for a box that misses the
+        state box or has a NaN bound."""
+        blo, bhi = np.atleast_2d(blo).astype(float), np.atleast_2d(bhi).astype(float)
+        box, node = self._base_cells(blo, bhi)
+        leaves_box, leaves = [], []
+        while box.size:
+            leaf = self.axis[node] < 0
+            leaves_box.append(box[leaf])
+            leaves.append(self.leaf_id[node[leaf]])
+            box, node = box[~leaf], node[~leaf]
+            k, middle = self._middle(node)
+            lower = blo[box, k] < middle
+            upper = bhi[box, k] >= middle
+            box = np.concatenate([box[lower], box[upper]])
+            node = np.concatenate([self.child[node[lower]], self.child[node[upper]] + 1])
+        box = np.concatenate(leaves_box) if leaves_box else np.zeros(0, np.int64)
+        leaf = np.concatenate(leaves) if leaves else np.zeros(0, np.int64)
+        order = np.lexsort((leaf, box))
+        indptr = np.zeros(len(blo) + 1, np.int64)
+        np.cumsum(np.bincount(box, minlength=len(blo)), out=indptr[1:])
+        return indptr, leaf[order]
+
+    def _base_cells(self, blo: np.ndarray, bhi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(box, base cell) for every base cell holding a point of a box clipped to the state
+        box (Grid.index_range per axis)."""
+        g = self.base
+        c_lo, c_hi = np.maximum(blo, g.lo), np.minimum(bhi, g.hi)
+        ok = np.all(c_lo <= c_hi, axis=1)  # False where a bound is NaN
+        box = np.flatnonzero(ok)
+        cell = np.zeros(box.size, np.int64)
+        for k in range(g.dim):
+            first, last = g.index_range(c_lo[box, k], c_hi[box, k], k)
+            span = last - first + 1
+            stride = int(np.prod(g.shape[k + 1:], dtype=np.int64))
+            offsets = concat_ranges(np.zeros(box.size, np.int64), span)
+            box_of = np.repeat(np.arange(box.size), span)
+            cell = (cell[box_of] + (first[box_of] + offsets) * stride)
+            box = box[box_of]
+        return box, cell
+
+    # ---------------------------------------------------------------- refinement
+    def split(self, leaves: object, axes: object) -> Partition:
+        """A new partition with each listed leaf split in halves along its axis (``axes``: one
+        per leaf, or one for all). Leaves are numbered in the order of their nodes: the leaves
+        not split keep their order, then come the halves, lower before upper, in the order of
+        ``leaves``."""
+        leaves = _ids(leaves, self.size)
+        if np.unique(leaves).size != leaves.size:
+            raise ValueError("a leaf is listed twice")
+        axes = np.broadcast_to(np.asarray(axes, np.int64), leaves.shape)
+        if np.any((axes < 0) | (axes >= self.dim)):
+            raise ValueError(f"split axes must be in [0, {self.dim}), got {np.unique(axes)}")
+        nodes = self.leaf_nodes[leaves]
+        if np.any(self.levels[nodes, axes] >= MAX_LEVEL):
+            raise ValueError(f"a leaf would be split more than MAX_LEVEL={MAX_LEVEL} times "
+                             "along one axis")
+        n, m = self.axis.size, nodes.size
+        axis = np.concatenate([self.axis, np.full(2 * m, -1, np.int8)])
+        child = np.concatenate([self.child, np.full(2 * m, -1, np.int64)])
+        axis[nodes] = axes
+        child[nodes] = n + 2 * np.arange(m)
+        levels = np.concatenate([self.levels, np.repeat(self.levels[nodes], 2, axis=0)])
+        index = np.concatenate([self.index, np.repeat(self.index[nodes], 2, axis=0)])
+        halves = n + np.arange(2 * m)
+        k = np.repeat(axes, 2)
+        levels[halves, k] += 1
+        index[halves, k] = 2 * index[halves, k] + np.tile([0, 1], m)
+        return Partition(self.base, axis, levels, index, child)
+
+
+def _ids(ids: object, n: int) -> np.ndarray:
+    """Leaf ids as int64, refused where not in [0, n)."""
+    ids = np.asarray(ids)
+    if ids.dtype.kind not in "iu" or np.any((ids < 0) | (ids >= n)):
+        raise IndexError(f"leaf ids must be integers in [0, {n})")
+    return ids.astype(np.int64).reshape(-1)
