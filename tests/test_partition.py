@@ -139,3 +139,23 @@ def test_bad_splits_are_refused():
         deep = deep.split([deep.size - 1], 0)
     with pytest.raises(ValueError, match="MAX_LEVEL"):
         deep.split([deep.size - 1], 0)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_compiled_meeting_is_numpys_bit_for_bit(seed, monkeypatch):
+    from certq import native
+    if native.kernel("partition_kernel.c") is None:
+        pytest.skip("no C compiler (or CERTQ_NATIVE=0): the numpy path is the only one")
+    part = _random_partition(seed, rounds=8)
+    rng = np.random.default_rng(40 + seed)
+    a, b = _edge_points(part, rng, 2000), _edge_points(part, rng, 2000)
+    blo, bhi = np.minimum(a, b), np.maximum(a, b)
+    blo[:100] -= 3.0
+    blo[100:110] = bhi[100:110] + 1.0
+    bhi[110, 2] = np.nan
+    compiled = part.meeting(blo, bhi)
+    with native.disabled():
+        by_numpy = part.meeting(blo, bhi)
+    for got, want in zip(compiled, by_numpy):
+        assert got.dtype == want.dtype and np.array_equal(got, want)
+    assert compiled[1].size > 10 * len(blo)

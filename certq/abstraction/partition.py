@@ -18,8 +18,11 @@ its index in the grid refined to that level) and ``child`` (the lower half; the 
 
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
 
+from certq import native
 from certq.abstraction.csr import concat_ranges
 from certq.abstraction.grid import OUTSIDE, Grid
 
@@ -38,6 +41,11 @@ class Partition:
         self.leaf_nodes = np.flatnonzero(axis < 0)
         self.leaf_id = np.full(axis.size, -1, np.int64)
         self.leaf_id[self.leaf_nodes] = np.arange(self.leaf_nodes.size)
+        # The edge between the halves of each internal node (NaN at the leaves): the lookups
+        # compare with it, they do not recompute it.
+        self.middle = np.full(axis.size, np.nan)
+        inner = np.flatnonzero(axis >= 0)
+        self.middle[inner] = self._middle(inner)
 
     @classmethod
     def uniform(cls, base: Grid) -> Partition:
@@ -76,15 +84,15 @@ class Partition:
             lo[:, k], hi[:, k] = self.edge(k, level, i), self.edge(k, level, i + 1)
         return lo, hi
 
-    def _middle(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The split axis of internal nodes and the edge between their halves."""
+    def _middle(self, nodes: np.ndarray) -> np.ndarray:
+        """The edge between the halves of internal nodes, along their split axes."""
         k = self.axis[nodes].astype(np.int64)
         level = self.levels[nodes, k].astype(np.int64) + 1
         middle = np.empty(nodes.size)
         for axis in np.unique(k):
             at = k == axis
             middle[at] = self.edge(int(axis), level[at], 2 * self.index[nodes[at], axis] + 1)
-        return k, middle
+        return middle
 
     # -------------------------------------------------------------------- lookup
     def cell_of(self, X: np.ndarray) -> np.ndarray:
@@ -98,8 +106,7 @@ class Partition:
             if not deeper.any():
                 break
             rows, nodes = inside[deeper], at[deeper]
-            k, middle = self._middle(nodes)
-            at[deeper] = self.child[nodes] + (X[rows, k] >= middle)
+            at[deeper] = self.child[nodes] + (X[rows, self.axis[nodes]] >= self.middle[nodes])
         out = np.full(len(X), OUTSIDE, np.int64)
         out[inside] = self.leaf_id[at]
         return out
@@ -107,16 +114,52 @@ class Partition:
     def meeting(self, blo: np.ndarray, bhi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The leaves that hold a point of each closed box [blo[j], bhi[j]] (M, dim), as a CSR
         (indptr (M + 1,), leaf ids in increasing order per box); none for a box that misses the
-        state box or has a NaN bound."""
-        blo, bhi = np.atleast_2d(blo).astype(float), np.atleast_2d(bhi).astype(float)
-        box, node = self._base_cells(blo, bhi)
+        state box or has a NaN bound. Compiled by ``partition_kernel.c`` where
+        :mod:`certq.native` finds a compiler, else in numpy: the same arrays."""
+        blo = np.ascontiguousarray(np.atleast_2d(blo), float)
+        bhi = np.ascontiguousarray(np.atleast_2d(bhi), float)
+        first, span = self._base_ranges(blo, bhi)
+        lib = native.kernel("partition_kernel.c")
+        if lib is None:
+            return self._meeting_numpy(blo, bhi, first, span)
+        g = self.base
+        strides = np.array([np.prod(g.shape[k + 1:], dtype=np.int64) for k in range(g.dim)])
+        args = [_i64(len(blo)), _i64(g.dim), *map(_data, (
+            blo, bhi, first, span, strides, self.axis, self.middle, self.child, self.leaf_id))]
+        count = np.zeros(len(blo), np.int64)
+        lib.meeting(*args, _data(count), None, None)
+        indptr = np.zeros(len(blo) + 1, np.int64)
+        np.cumsum(count, out=indptr[1:])
+        ids = np.empty(int(indptr[-1]), np.int64)
+        lib.meeting(*args, _data(count), _data(indptr), _data(ids))
+        return indptr, ids
+
+    def _base_ranges(self, blo: np.ndarray, bhi: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Per box and axis, the first base cell holding a point of the box clipped to the
+        state box and their number (Grid.index_range), (M, dim) each; 0 cells for a box that
+        misses the state box or has a NaN bound."""
+        g = self.base
+        c_lo, c_hi = np.maximum(blo, g.lo), np.minimum(bhi, g.hi)
+        ok = np.all(c_lo <= c_hi, axis=1)  # False where a bound is NaN
+        first = np.zeros(blo.shape, np.int64)
+        span = np.zeros(blo.shape, np.int64)
+        for k in range(g.dim):
+            f, last = g.index_range(c_lo[ok, k], c_hi[ok, k], k)
+            first[ok, k], span[ok, k] = f, last - f + 1
+        return first, span
+
+    def _meeting_numpy(self, blo: np.ndarray, bhi: np.ndarray, first: np.ndarray,
+                       span: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`meeting` in numpy: the (box, base cell) pairs, then the trees walked down
+        level by level for all of them at once."""
+        box, node = self._base_cells(first, span)
         leaves_box, leaves = [], []
         while box.size:
             leaf = self.axis[node] < 0
             leaves_box.append(box[leaf])
             leaves.append(self.leaf_id[node[leaf]])
             box, node = box[~leaf], node[~leaf]
-            k, middle = self._middle(node)
+            k, middle = self.axis[node], self.middle[node]
             lower = blo[box, k] < middle
             upper = bhi[box, k] >= middle
             box = np.concatenate([box[lower], box[upper]])
@@ -128,22 +171,18 @@ class Partition:
         np.cumsum(np.bincount(box, minlength=len(blo)), out=indptr[1:])
         return indptr, leaf[order]
 
-    def _base_cells(self, blo: np.ndarray, bhi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(box, base cell) for every base cell holding a point of a box clipped to the state
-        box (Grid.index_range per axis)."""
+    def _base_cells(self, first: np.ndarray, span: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(box, base cell) for every base cell of each box's ranges, C-order ids."""
         g = self.base
-        c_lo, c_hi = np.maximum(blo, g.lo), np.minimum(bhi, g.hi)
-        ok = np.all(c_lo <= c_hi, axis=1)  # False where a bound is NaN
-        box = np.flatnonzero(ok)
+        box = np.arange(len(first))
         cell = np.zeros(box.size, np.int64)
         for k in range(g.dim):
-            first, last = g.index_range(c_lo[box, k], c_hi[box, k], k)
-            span = last - first + 1
+            n = span[box, k]
+            offsets = concat_ranges(np.zeros(box.size, np.int64), n)
+            rows = np.repeat(np.arange(box.size), n)
             stride = int(np.prod(g.shape[k + 1:], dtype=np.int64))
-            offsets = concat_ranges(np.zeros(box.size, np.int64), span)
-            box_of = np.repeat(np.arange(box.size), span)
-            cell = (cell[box_of] + (first[box_of] + offsets) * stride)
-            box = box[box_of]
+            cell = cell[rows] + (first[box[rows], k] + offsets) * stride
+            box = box[rows]
         return box, cell
 
     # ---------------------------------------------------------------- refinement
@@ -182,3 +221,12 @@ def _ids(ids: object, n: int) -> np.ndarray:
     if ids.dtype.kind not in "iu" or np.any((ids < 0) | (ids >= n)):
         raise IndexError(f"leaf ids must be integers in [0, {n})")
     return ids.astype(np.int64).reshape(-1)
+
+
+def _data(a: np.ndarray) -> object:
+    """A C pointer to a contiguous array (it holds the array through the call)."""
+    return np.ascontiguousarray(a).ctypes
+
+
+def _i64(n: int) -> ctypes.c_int64:
+    return ctypes.c_int64(n)
