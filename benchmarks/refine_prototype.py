@@ -1,0 +1,162 @@
+"""PROTOTYPE (branch adaptive-partition, not on main): how far refinement along the worst-case
+tube from the start region takes gymnasium's MountainCar-v0, against the uniform grids.
+
+The abstraction over the leaves is a sketch: the interval image of the map over each leaf (the
+flat tape of ``grid_tape(f, [x, u])``), no float-evaluation margin, the goal decided on the
+float leaf boxes. It is for measuring leaves against certified worst cases, not for
+certificates. Each round rebuilds everything, solves the games, takes the leaves that the
+closed loop of the "low" controller may visit from the start region (worst-case successors)
+and splits them, velocity first (twice as often as position).
+
+    OMP_NUM_THREADS=1 PYTHONPATH=. python benchmarks/refine_prototype.py --base 250 --budget 1000000
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+import certq
+from certq.abstraction import Abstraction, concat_ranges
+from certq.abstraction.grid import Grid, InputSet
+from certq.abstraction.partition import Partition
+from certq.inclusion.bounds import bounds_of, grid_tape
+
+U = np.array([[-1.0], [0.0], [1.0]])
+
+
+class Leaves:
+    """What the solvers read of a grid: its size."""
+
+    def __init__(self, part: Partition) -> None:
+        self.size = part.size
+
+
+def abstraction(model: certq.Model, part: Partition, tape) -> Abstraction:
+    lo, hi = part.bounds(np.arange(part.size))
+    b = bounds_of(tape, [(lo, hi), (U, U)])
+    n, k = part.size, len(U)
+    shape = (n, k)
+    blo = np.stack([np.broadcast_to(b.entry(i)[0], shape).reshape(-1) for i in range(2)], 1)
+    bhi = np.stack([np.broadcast_to(b.entry(i)[1], shape).reshape(-1) for i in range(2)], 1)
+    s_lo, s_hi = model.state_bounds
+    g_lo, g_hi = model.goal
+    goal_inside = np.all((lo >= g_lo) & (hi <= g_hi), axis=1)
+    goal_meets = np.all((lo <= g_hi) & (hi >= g_lo), axis=1)
+    live = ~np.repeat(goal_inside, k)
+    out = np.any((blo < s_lo) | (bhi > s_hi) | np.isnan(blo) | np.isnan(bhi), axis=1) & live
+    blo[~live] = np.inf  # terminal rows stay empty
+    indptr, ids = part.meeting(blo, bhi)
+    counts = np.diff(indptr) + out
+    full = np.zeros(n * k + 1, np.int64)
+    np.cumsum(counts, out=full[1:])
+    indices = np.empty(int(full[-1]), np.int32)
+    pos = concat_ranges(full[:-1], np.diff(indptr))
+    indices[pos] = ids
+    indices[full[1:][out] - 1] = n
+    zeros = np.zeros(n, bool)
+    return Abstraction(model=model, grid=Leaves(part), inputs=InputSet([-1.0], [1.0], values=U),
+                       method="interval", indptr=full, indices=indices,
+                       g_low=np.full(shape, -1.0), g_high=np.full(shape, -1.0),
+                       goal_inside=goal_inside, goal_meets=goal_meets, avoid_inside=zeros,
+                       avoid_meets=zeros.copy())
+
+
+def tube(abst: Abstraction, policy: np.ndarray | None, start: np.ndarray) -> np.ndarray:
+    """Leaves the closed loop may visit from start (policy None: under every input)."""
+    seen = np.zeros(abst.n_cells, bool)
+    seen[start] = True
+    front = start
+    k = abst.n_inputs
+    while front.size:
+        p = front * k + policy[front] if policy is not None else \
+            (front[:, None] * k + np.arange(k)).reshape(-1)
+        lo = abst.indptr[p].astype(np.int64)
+        succ = abst.indices[concat_ranges(lo, abst.indptr[p + 1].astype(np.int64) - lo)]
+        succ = succ[succ < abst.n_cells]
+        front = np.unique(succ[~seen[succ]])
+        seen[front] = True
+    return np.flatnonzero(seen)
+
+
+def critical(abst: Abstraction, steps: np.ndarray, policy: np.ndarray, start: np.ndarray,
+             halo: int) -> np.ndarray:
+    """Leaves on the worst-case paths from the start leaves that take the most steps: from a
+    leaf of t steps under the "low" input, its successors of t - 1 steps (ties included); with
+    ``halo``, the leaves within that many policy steps of them too."""
+    worst = steps[start].max()
+    seen = np.zeros(abst.n_cells, bool)
+    front = start[steps[start] == worst]
+    seen[front] = True
+    k = abst.n_inputs
+    while front.size:
+        p = front * k + policy[front]
+        lo = abst.indptr[p].astype(np.int64)
+        n = abst.indptr[p + 1].astype(np.int64) - lo
+        succ = abst.indices[concat_ranges(lo, n)]
+        owner = np.repeat(front, n)
+        keep = (succ < abst.n_cells)
+        succ, owner = succ[keep], owner[keep]
+        succ = succ[steps[succ] == steps[owner] - 1]
+        front = np.unique(succ[~seen[succ]])
+        seen[front] = True
+    out = np.flatnonzero(seen)
+    for _ in range(halo):
+        p = (out[:, None] * k + np.arange(k)).reshape(-1)
+        lo = abst.indptr[p].astype(np.int64)
+        succ = abst.indices[concat_ranges(lo, abst.indptr[p + 1].astype(np.int64) - lo)]
+        out = np.union1d(out, succ[succ < abst.n_cells])
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--base", type=int, default=250)
+    ap.add_argument("--budget", type=int, default=1_000_000)
+    ap.add_argument("--rule", default="tube", choices=["tube", "all", "reach-all", "gap",
+                                                       "gap-tube", "critical"])
+    ap.add_argument("--halo", type=int, default=0, help="critical: also the successors of the "
+                    "critical leaves' pairs, this many steps")
+    args = ap.parse_args()
+    model = certq.load_model("mountain_car_gym")
+    tape = grid_tape(model.next_state, [model.x, model.u])
+    part = Partition.uniform(Grid(*model.state_bounds, [args.base, args.base]))
+    starts = np.stack([np.linspace(-0.6, -0.4, 4001), np.zeros(4001)], 1)
+    t0 = time.process_time()
+    while True:
+        c0 = time.process_time()
+        abst = abstraction(model, part, tape)
+        sol = certq.solve(abst, 0.99)
+        steps = sol.history["steps_low"]
+        start = np.unique(part.cell_of(starts))
+        worst = steps[start].max() if np.all(steps[start] >= 0) else -1
+        policy = np.argmax(sol.q_low, axis=1)
+        high = sol.history["steps_high"]
+        if args.rule == "tube":
+            visit = tube(abst, policy, start)
+        elif args.rule == "all":
+            visit = np.arange(part.size)
+        elif args.rule == "critical":
+            visit = critical(abst, steps, policy, start, args.halo)
+        elif args.rule == "reach-all":
+            visit = tube(abst, None, start)
+        else:
+            region = tube(abst, policy if args.rule == "gap-tube" else None, start)
+            gap = np.where(steps < 0, np.iinfo(np.int64).max, steps) - high
+            visit = region[gap[region] > 1]
+        visit = visit[~abst.goal_inside[visit]]
+        print(f"leaves {part.size:9,}  transitions {abst.n_transitions:11,}  worst from start "
+              f"{worst:4d}  tube {visit.size:9,}  round {time.process_time() - c0:6.1f} s  "
+              f"total {time.process_time() - t0:6.1f} s", flush=True)
+        if part.size + visit.size > args.budget:
+            break
+        nodes = part.leaf_nodes[visit]
+        lv = part.levels[nodes].astype(int)
+        axes = np.where(lv[:, 1] <= lv[:, 0] + 1, 1, 0)
+        part = part.split(visit, axes)
+
+
+if __name__ == "__main__":
+    main()
