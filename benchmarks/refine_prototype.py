@@ -4,11 +4,13 @@ tube from the start region takes gymnasium's MountainCar-v0, against the uniform
 The abstraction over the leaves is a sketch: the interval image of the map over each leaf (the
 flat tape of ``grid_tape(f, [x, u])``), no float-evaluation margin, the goal decided on the
 float leaf boxes. It is for measuring leaves against certified worst cases, not for
-certificates. Each round rebuilds everything, solves the games, takes the leaves that the
-closed loop of the "low" controller may visit from the start region (worst-case successors)
-and splits them, velocity first (twice as often as position).
+certificates. Each round rebuilds everything, solves the games, picks leaves by --rule (the
+closed loop's tube from the start region, the worst-case critical paths, every leaf, the
+reachable ones, those with a gap), adds with --balance the successor leaves that would stay
+coarser than a split leaf, and splits them, velocity first (twice as often as position).
 
-    OMP_NUM_THREADS=1 PYTHONPATH=. python benchmarks/refine_prototype.py --base 250 --budget 1000000
+    OMP_NUM_THREADS=1 PYTHONPATH=. python benchmarks/refine_prototype.py --base 500 \
+        --budget 2000000 --rule tube --balance 8
 """
 
 from __future__ import annotations
@@ -25,6 +27,9 @@ from certq.abstraction.partition import Partition
 from certq.inclusion.bounds import bounds_of, grid_tape
 
 U = np.array([[-1.0], [0.0], [1.0]])
+SLACK = 0
+"""Levels a successor leaf may lag behind the leaf whose pair lists it, under --balance (0:
+as fine along every axis; 1, the 2:1 rule, measured worse)."""
 
 
 class Leaves:
@@ -111,12 +116,52 @@ def critical(abst: Abstraction, steps: np.ndarray, policy: np.ndarray, start: np
     return out
 
 
+def balanced(abst: Abstraction, part: Partition, visit: np.ndarray, axes: np.ndarray,
+             passes: int) -> tuple[np.ndarray, np.ndarray]:
+    """The leaves to split, with the successor leaves (any input) that would stay more than one
+    level coarser, along some axis, than a leaf whose pair lists them: split along that axis."""
+    level = part.levels[part.leaf_nodes].astype(np.int64)
+    after = level.copy()
+    after[visit, axes] += 1
+    chosen = dict(zip(visit.tolist(), axes.tolist()))
+    k = abst.n_inputs
+    front = visit
+    for _ in range(passes):
+        p = (front[:, None] * k + np.arange(k)).reshape(-1)
+        lo = abst.indptr[p].astype(np.int64)
+        n = abst.indptr[p + 1].astype(np.int64) - lo
+        succ = abst.indices[concat_ranges(lo, n)]
+        owner = np.repeat(np.repeat(front, k), n)
+        keep = (succ < abst.n_cells)
+        succ, owner = succ[keep], owner[keep]
+        keep = ~abst.goal_inside[succ]
+        succ, owner = succ[keep], owner[keep]
+        deficit = after[owner] - SLACK - after[succ]  # > 0: succ too coarse along that axis
+        axis = np.argmax(deficit, axis=1)
+        bad = deficit[np.arange(succ.size), axis] > 0
+        new = {}
+        for leaf, ax in zip(succ[bad].tolist(), axis[bad].tolist()):
+            if leaf not in chosen and leaf not in new:
+                new[leaf] = ax
+        if not new:
+            break
+        leaves = np.array(list(new), np.int64)
+        after[leaves, np.array(list(new.values()))] += 1
+        chosen.update(new)
+        front = leaves
+    leaves = np.array(list(chosen), np.int64)
+    return leaves, np.array([chosen[i] for i in leaves.tolist()], np.int64)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--base", type=int, default=250)
     ap.add_argument("--budget", type=int, default=1_000_000)
     ap.add_argument("--rule", default="tube", choices=["tube", "all", "reach-all", "gap",
                                                        "gap-tube", "critical"])
+    ap.add_argument("--balance", type=int, default=0, help="passes of 2:1 balance along the "
+                    "flow: a successor leaf coarser by more than one level than the leaf whose "
+                    "pair lists it is split too")
     ap.add_argument("--halo", type=int, default=0, help="critical: also the successors of the "
                     "critical leaves' pairs, this many steps")
     args = ap.parse_args()
@@ -150,11 +195,12 @@ def main() -> None:
         print(f"leaves {part.size:9,}  transitions {abst.n_transitions:11,}  worst from start "
               f"{worst:4d}  tube {visit.size:9,}  round {time.process_time() - c0:6.1f} s  "
               f"total {time.process_time() - t0:6.1f} s", flush=True)
-        if part.size + visit.size > args.budget:
-            break
         nodes = part.leaf_nodes[visit]
         lv = part.levels[nodes].astype(int)
         axes = np.where(lv[:, 1] <= lv[:, 0] + 1, 1, 0)
+        visit, axes = balanced(abst, part, visit, axes, args.balance)
+        if part.size + visit.size > args.budget:
+            break
         part = part.split(visit, axes)
 
 
