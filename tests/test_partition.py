@@ -134,11 +134,36 @@ def test_bad_splits_are_refused():
         part.split([1, 1], 0)
     with pytest.raises(ValueError, match=r"split axes must be in \[0, 1\)"):
         part.split([1], 1)
+    # 4 cells split 38 times make 2^40 along the axis, MAX_CELLS: one more split is refused.
     deep = part
-    for _ in range(MAX_LEVEL):
+    for _ in range(38):
         deep = deep.split([deep.size - 1], 0)
-    with pytest.raises(ValueError, match="MAX_LEVEL"):
+    with pytest.raises(ValueError, match="finer than 1099511627776 cells"):
         deep.split([deep.size - 1], 0)
+    one = Partition.uniform(Grid([0.0], [1.0], [1]))
+    for _ in range(MAX_LEVEL):
+        one = one.split([one.size - 1], 0)
+    with pytest.raises(ValueError, match="MAX_LEVEL"):
+        one.split([one.size - 1], 0)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_exact_bounds_hold_the_exact_leaves_and_the_float_ones(seed):
+    """Each leaf's exact edges lo + (hi - lo) i / (K 2^l), in fractions, lie within its exact
+    bounds, and so do its float bounds."""
+    from fractions import Fraction
+    part = _random_partition(seed)
+    lo, hi = part.bounds(np.arange(part.size))
+    e_lo, e_hi = part.exact_bounds(np.arange(part.size))
+    assert np.all(e_lo <= lo) and np.all(e_hi >= hi)
+    nodes = part.leaf_nodes
+    for leaf in np.random.default_rng(seed).choice(part.size, 200, replace=False):
+        for k in range(part.dim):
+            count = part.base.shape[k] * 2 ** int(part.levels[nodes[leaf], k])
+            i = int(part.index[nodes[leaf], k])
+            a, b = Fraction(float(LO[k])), Fraction(float(HI[k]))
+            assert Fraction(float(e_lo[leaf, k])) <= a + (b - a) * Fraction(i, count)
+            assert Fraction(float(e_hi[leaf, k])) >= a + (b - a) * Fraction(i + 1, count)
 
 
 @pytest.mark.parametrize("seed", range(4))

@@ -83,9 +83,10 @@ def _form(model: Model, finite: bool, shape: tuple[int, int],
     n, k = model.n, shape[0]
     point = np.hstack([centres, np.broadcast_to(model.disturbance_centre, (k, model.p))])
     boxes = [(np.zeros((1, 1)), np.zeros((1, 1)))] * n + [(point, point)]
-    tape = _tape(model, "jacobian x" if finite else "jacobian")
+    per_axis = (1,) * n  # the grid's layout: one state variable an axis
+    tape = _tape(model, "jacobian x" if finite else "jacobian", per_axis)
     a_lo, a_hi = _per_input(bounds_of(tape, boxes), n, tape.shape[1], k)
-    b_lo, b_hi = _per_input(bounds_of(_tape(model, "dynamics"), boxes), n, 1, k)
+    b_lo, b_hi = _per_input(bounds_of(_tape(model, "dynamics", per_axis), boxes), n, 1, k)
     if not (np.all(np.isfinite(a_lo)) and np.all(np.isfinite(a_hi))):
         return None
     mag = np.maximum(np.abs(a_lo), np.abs(a_hi))

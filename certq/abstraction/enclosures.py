@@ -55,8 +55,11 @@ Boxes = tuple[list[np.ndarray], list[np.ndarray], np.ndarray]
 
 
 # ------------------------------------------------------------------------------ tapes
-def _axes(model: Model) -> list[ca.SX]:
-    return [model.x[k] for k in range(model.n)] + [model.input_axis]
+def _axes(model: Model, widths: tuple[int, ...]) -> list[ca.SX]:
+    """The tape's axes: the state variables in groups of ``widths`` (one a cell axis of a grid
+    slab, all n on the one axis of a slab of leaves), then the input axis."""
+    ends = np.cumsum(widths)
+    return [model.x[int(e - w):int(e)] for e, w in zip(ends, widths)] + [model.input_axis]
 
 
 def input_boxes(model: Model, inputs: InputSet) -> tuple[np.ndarray, np.ndarray]:
@@ -86,14 +89,17 @@ def _jacobian(model: Model, inputs_too: bool = True) -> ca.SX:
 
 
 @lru_cache(maxsize=64)
-def _tape(model: Model, kind: str) -> GridTape:
+def _tape(model: Model, kind: str, widths: tuple[int, ...]) -> GridTape:
     """The grid tape of the model's ``"dynamics"``, ``"reward"``, ``"jacobian"`` (in x and u)
-    or ``"jacobian x"``, once per model: making one costs milliseconds, 4 of them a slab."""
+    or ``"jacobian x"`` over slabs whose axes hold ``widths`` state variables
+    (:attr:`Slab.widths`), once per model and layout: making one costs milliseconds, 4 of them
+    a slab."""
+    axes = _axes(model, widths)
     if kind == "dynamics":
-        return grid_tape(model.next_state, _axes(model), "dynamics")
+        return grid_tape(model.next_state, axes, "dynamics")
     if kind == "reward":
-        return grid_tape(model.reward, _axes(model), "reward")
-    return grid_tape(_jacobian(model, kind == "jacobian"), _axes(model), "dynamics Jacobian")
+        return grid_tape(model.reward, axes, "reward")
+    return grid_tape(_jacobian(model, kind == "jacobian"), axes, "dynamics Jacobian")
 
 
 @lru_cache(maxsize=16)
@@ -177,7 +183,8 @@ def _half_widths(model: Model, rows: Slab, inputs: InputSet) -> list[np.ndarray]
     """Per variable of :func:`_varied`, its half-widths shaped to broadcast over
     (K_0, ..., K_{n-1}, n_inputs)."""
     nd = len(rows.centres) + 1
-    out = [h.reshape(broadcast_shape(k, nd, h.size)) for k, h in enumerate(rows.half_widths)]
+    out = [column.reshape(broadcast_shape(k, nd, column.size))
+           for k, h in enumerate(rows.half_widths) for column in h.reshape(len(h), -1).T]
     if not inputs.is_finite_set:
         for j in range(inputs.dim):
             out.append(inputs.half_widths[:, j].reshape(
@@ -189,7 +196,8 @@ def _half_widths(model: Model, rows: Slab, inputs: InputSet) -> list[np.ndarray]
 def _jacobian_bounds(model: Model, rows: Slab, inputs: InputSet) -> tuple[GridBounds, int]:
     """The Jacobian's bounds over the slab's pairs and its number of columns (:func:`_varied`)."""
     columns = model.n + model.p + (0 if inputs.is_finite_set else model.m)
-    jac = bounds_of(_tape(model, "jacobian x" if inputs.is_finite_set else "jacobian"),
+    jac = bounds_of(_tape(model, "jacobian x" if inputs.is_finite_set else "jacobian",
+                          rows.widths),
                     rows.boxes + [input_boxes(model, inputs)])
     return jac, columns
 
@@ -249,7 +257,8 @@ def successor_boxes(model: Model, rows: Slab, inputs: InputSet, enclosure: str,
                  for r, e in zip(_RADII[enclosure](model, rows, inputs, ball), margins)]
     need_image = enclosure in ("interval", "hybrid") or _may_jump_or_be_undefined(model) \
         or not all(np.all(np.isfinite(e)) for e in margins)
-    image = bounds_of(_tape(model, "dynamics"), rows.boxes + [input_boxes(model, inputs)]) \
+    image = bounds_of(_tape(model, "dynamics", rows.widths),
+                      rows.boxes + [input_boxes(model, inputs)]) \
         if need_image else None
     undefined = np.zeros(full, bool)
     if image is not None:
@@ -272,9 +281,9 @@ def _around_centre(model: Model, rows: Slab, inputs: InputSet,
                    radii: list[np.ndarray]) -> Boxes:
     """The boxes of ``radii`` around an enclosure of f(centre, input centre), rounded
     outwards, and where f may be undefined at the centres."""
-    centre_boxes = [(c[:, None], c[:, None]) for c in rows.centres] + \
+    centre_boxes = [(c.reshape(len(c), -1),) * 2 for c in rows.centres] + \
         [_input_centres(model, inputs)]
-    centre = bounds_of(_tape(model, "dynamics"), centre_boxes)
+    centre = bounds_of(_tape(model, "dynamics", rows.widths), centre_boxes)
     undefined = np.zeros(rows.shape + (inputs.size,), bool)
     lo_out, hi_out = [], []
     for i in range(model.n):
@@ -315,7 +324,8 @@ def ball_constants(model: Model, inputs: InputSet,
     parts = (range(n), range(n, n + m), range(n + m, n + m + model.p))
     best = [np.float64(0.0)] * 3
     for rows in slabs:
-        jac = bounds_of(_tape(model, "jacobian"), rows.boxes + [input_boxes(model, inputs)])
+        jac = bounds_of(_tape(model, "jacobian", rows.widths),
+                        rows.boxes + [input_boxes(model, inputs)])
         best = [max(b, np.max(_row_sum_max(jac, n, cols))) for b, cols in zip(best, parts)]
     return float(best[0]), float(best[1]), float(best[2])
 
@@ -328,7 +338,8 @@ def reward_bounds(model: Model, rows: Slab, inputs: InputSet) -> tuple[np.ndarra
     if model.reward.is_constant() and np.isfinite(float(model.reward)):
         lo = np.full((cells, inputs.size), float(model.reward))
         return lo, lo.copy()
-    reward = bounds_of(_tape(model, "reward"), rows.boxes + [input_boxes(model, inputs)])
+    reward = bounds_of(_tape(model, "reward", rows.widths),
+                       rows.boxes + [input_boxes(model, inputs)])
     full = rows.shape + (inputs.size,)
     lo, hi = (np.broadcast_to(a, full).reshape(cells, inputs.size).copy()
               for a in reward.entry(0))

@@ -64,6 +64,18 @@ def _edges(lo: float, hi: float, count: int) -> np.ndarray:
     return e
 
 
+def exact_edges(lo: float, hi: float, count: object, i: np.ndarray,
+                edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Enclosures (low, high) of the exact edges lo + (hi - lo) i / count (count <= 2^40 cells
+    along the axis), joined with their float ``edges``: :meth:`Grid.exact_axis_boxes` proves
+    them."""
+    steps = i / count  # i / K to nearest, in [0, 1]
+    span = hi - lo  # hi - lo > 0
+    low = np.minimum(down(lo + down(down(span) * steps)), edges)
+    high = np.maximum(up(lo + up(up(span) * steps)), edges)
+    return low, high
+
+
 class Grid:
     """A uniform grid of ``prod(counts)`` closed cells over the box [lo, hi], C-order ids."""
 
@@ -104,11 +116,9 @@ class Grid:
         rounded product is at most (1 - v/2)^2 (1 + v) < 1 times the exact one, and at least
         (1 + v/2)^2 (1 - u / (1 + 1/K)) > 1 times it for K <= 2^40 (MAX_CELLS). ``down(span)``
         also keeps a width that overflows finite."""
-        lo, count, edges = self.lo[k], self.shape[k], self.edges[k]
-        steps = np.arange(count + 1) / count  # i / K to nearest, in [0, 1]
-        span = self.hi[k] - lo  # hi - lo > 0
-        low = np.minimum(down(lo + down(down(span) * steps)), edges)
-        high = np.maximum(up(lo + up(up(span) * steps)), edges)
+        count = self.shape[k]
+        low, high = exact_edges(self.lo[k], self.hi[k], count, np.arange(count + 1),
+                                self.edges[k])
         return low[:-1, None], high[1:, None]
 
     def locate(self, X: np.ndarray) -> np.ndarray:

@@ -24,11 +24,11 @@ import numpy as np
 
 from certq import native
 from certq.abstraction.csr import concat_ranges
-from certq.abstraction.grid import OUTSIDE, Grid
+from certq.abstraction.grid import MAX_CELLS, OUTSIDE, Grid, exact_edges
 
 MAX_LEVEL = 40
-"""Splits of one base cell along one axis at most: 2^40 times the base grid's counts stays an
-exact float (Grid's cells stop at 2^40 too)."""
+"""Splits of one base cell along one axis at most; the refined grids stop at MAX_CELLS cells an
+axis too, where the exact edges' enclosures hold (:func:`exact_edges`)."""
 
 
 class Partition:
@@ -83,6 +83,26 @@ class Partition:
             level, i = self.levels[nodes, k], self.index[nodes, k]
             lo[:, k], hi[:, k] = self.edge(k, level, i), self.edge(k, level, i + 1)
         return lo, hi
+
+    def exact_bounds(self, leaves: object) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`bounds` widened to hold the exact leaves too (the refined grids' exact cells,
+        :meth:`Grid.exact_axis_boxes`), each (N, dim)."""
+        nodes = self.leaf_nodes[_ids(leaves, self.size)]
+        lo, hi = self.bounds(leaves)
+        for k in range(self.dim):
+            count = np.float64(self.base.shape[k]) * np.exp2(self.levels[nodes, k].astype(float))
+            i = self.index[nodes, k].astype(float)
+            lo[:, k] = exact_edges(self.base.lo[k], self.base.hi[k], count, i, lo[:, k])[0]
+            hi[:, k] = exact_edges(self.base.lo[k], self.base.hi[k], count, i + 1, hi[:, k])[1]
+        return lo, hi
+
+    def leaves_where(self, box: tuple, test, exact: bool = False) -> np.ndarray:
+        """Per leaf, (size,) bool: ``test(lo, hi, box)`` (``box_meets``, ``box_inside`` of
+        certq.abstraction.grid) of its closed box, float or with ``exact`` the box that holds
+        the exact leaf too, as :meth:`Grid.cells_where`."""
+        all_leaves = np.arange(self.size)
+        lo, hi = self.exact_bounds(all_leaves) if exact else self.bounds(all_leaves)
+        return test(lo, hi, box)
 
     def _middle(self, nodes: np.ndarray) -> np.ndarray:
         """The edge between the halves of internal nodes, along their split axes."""
@@ -198,9 +218,11 @@ class Partition:
         if np.any((axes < 0) | (axes >= self.dim)):
             raise ValueError(f"split axes must be in [0, {self.dim}), got {np.unique(axes)}")
         nodes = self.leaf_nodes[leaves]
-        if np.any(self.levels[nodes, axes] >= MAX_LEVEL):
+        counts = np.asarray(self.base.shape, np.int64)[axes]
+        if np.any((self.levels[nodes, axes] >= MAX_LEVEL)
+                  | (counts << (self.levels[nodes, axes].astype(np.int64) + 1) > MAX_CELLS)):
             raise ValueError(f"a leaf would be split more than MAX_LEVEL={MAX_LEVEL} times "
-                             "along one axis")
+                             f"along one axis, or finer than {MAX_CELLS} cells along it")
         n, m = self.axis.size, nodes.size
         axis = np.concatenate([self.axis, np.full(2 * m, -1, np.int8)])
         child = np.concatenate([self.child, np.full(2 * m, -1, np.int64)])

@@ -5,7 +5,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from certq.abstraction.grid import Grid
+from certq.inclusion import up
 
 
 def broadcast_shape(k: int, ndim: int, size: int) -> tuple[int, ...]:
@@ -18,12 +21,30 @@ def broadcast_shape(k: int, ndim: int, size: int) -> tuple[int, ...]:
 class Slab:
     """The cells of a slab, what one build step covers: rows [start, stop) along axis 0, or
     within one row the columns [first, last) along axis 1. Either way its cells are one
-    contiguous range of cell ids (C order)."""
+    contiguous range of cell ids (C order).
 
-    boxes: list  # per state axis, (lo, hi) of shape (K_k, 1)
-    centres: list  # per state axis, (K_k,)
-    half_widths: list  # per state axis, (K_k,)
-    cells: slice  # the slab's cell ids
+    A slab of a partition's leaves (:meth:`of_leaves`) has one axis that holds every state
+    variable: its boxes, centres and half-widths are (N, n) arrays, and the enclosures' tapes
+    take the layout from :attr:`widths`."""
+
+    boxes: list  # per axis, (lo, hi) of shape (K_k, d_k): d_k state variables an axis
+    centres: list  # per axis, (K_k,) or (K_k, d_k)
+    half_widths: list  # per axis, as centres
+    cells: slice  # the slab's cell (or leaf) ids
+
+    @classmethod
+    def of_leaves(cls, lo: np.ndarray, hi: np.ndarray, leaves: slice) -> "Slab":
+        """The leaves ``leaves`` of a partition, their closed boxes (lo, hi) (N, n), on one
+        axis; half-widths rounded up as :class:`Grid`'s, so that every point of a leaf is
+        within them of its centre."""
+        centre = (lo + hi) / 2
+        half = up(np.maximum(centre - lo, hi - centre))
+        return cls([(lo, hi)], [centre], [half], leaves)
+
+    @property
+    def widths(self) -> tuple[int, ...]:
+        """State variables per axis: (1, ..., 1) for a grid slab, (n,) for leaves."""
+        return tuple(int(np.prod(np.shape(c)[1:], dtype=np.int64)) for c in self.centres)
 
     @classmethod
     def of(cls, grid: Grid, start: int, stop: int, columns: slice = slice(None)) -> "Slab":

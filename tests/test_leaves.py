@@ -1,0 +1,89 @@
+"""certq.abstraction.leaves: Sigma_D over a partition's leaves. On the base grid it is the grid's
+abstraction entry for entry; on refined partitions every successor of the float map, from
+points at leaf corners, edges, one ulp inside and inside, lies in its pair's successor set."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import certq
+from certq.abstraction.grid import GOAL, OUTSIDE, Grid, InputSet
+from certq.abstraction.leaves import abstract_leaves
+from certq.abstraction.partition import Partition
+
+THREE = [[-1.0], [0.0], [1.0]]
+
+
+def _car_with_avoid() -> certq.Model:
+    base = certq.load_model("mountain_car")
+    return certq.Model(base.x, base.u, base.next_state, base.state_bounds, base.input_bounds,
+                       reward=-1.0, goal=base.goal,
+                       avoid=[([-0.93, -0.011], [-0.71, 0.023])], name="car_avoid")
+
+
+MODELS = {"mountain_car_gym": lambda: certq.load_model("mountain_car_gym"),
+          "car_avoid": _car_with_avoid,
+          "van_der_pol": lambda: certq.load_model("van_der_pol")}
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+@pytest.mark.parametrize("enclosure", ["jacobian", "interval"])
+def test_on_the_base_grid_it_is_the_grids_abstraction(name, enclosure):
+    model = MODELS[name]()
+    grid = certq.abstract(model, cells=[23, 17], input_values=THREE, enclosure=enclosure)
+    leaves = abstract_leaves(model, Partition.uniform(Grid(*model.state_bounds, [23, 17])),
+                             InputSet(*model.input_bounds, values=THREE), enclosure)
+    for field in ("indptr", "indices", "g_low", "g_high", "goal_inside", "goal_meets",
+                  "avoid_inside", "avoid_meets"):
+        assert np.array_equal(getattr(leaves, field), getattr(grid, field)), field
+
+
+def _refined(model: certq.Model, seed: int) -> Partition:
+    rng = np.random.default_rng(seed)
+    part = Partition.uniform(Grid(*model.state_bounds, [13, 11]))
+    for _ in range(5):
+        chosen = rng.choice(part.size, part.size // 3, replace=False)
+        part = part.split(chosen, rng.integers(0, 2, chosen.size))
+    return part
+
+
+def _points(part: Partition, rng: np.random.Generator, per_leaf: int) -> tuple[np.ndarray, ...]:
+    """(leaf, point) samples: each leaf's corners, edge midpoints, one ulp inside its corners
+    and random interior points."""
+    lo, hi = part.bounds(np.arange(part.size))
+    mid = (lo + hi) / 2
+    inside_lo, inside_hi = np.nextafter(lo, hi), np.nextafter(hi, lo)
+    picks = [np.stack([a[:, 0], b[:, 1]], axis=1) for a in (lo, hi, mid, inside_lo, inside_hi)
+             for b in (lo, hi, mid, inside_lo, inside_hi)]
+    picks += [rng.uniform(lo, hi) for _ in range(per_leaf)]
+    X = np.concatenate(picks)
+    return part.cell_of(X), X  # a point on an upper edge is the neighbour's
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+@pytest.mark.parametrize("seed", range(2))
+def test_every_sampled_successor_is_in_its_pairs_successor_set(name, seed):
+    model = MODELS[name]()
+    part = _refined(model, seed)
+    inputs = InputSet(*model.input_bounds, values=THREE)
+    abst = abstract_leaves(model, part, inputs)
+    rng = np.random.default_rng(seed)
+    leaf, X = _points(part, rng, 4)
+    misses = 0
+    for a, u in enumerate(THREE):
+        U = np.broadcast_to(np.asarray(u, float), (len(X), 1))
+        nxt = model.step(X, U)
+        to = part.cell_of(nxt)
+        live = ~abst.terminal[leaf]
+        for s, t, x in zip(leaf[live], to[live], nxt[live]):
+            succ = abst.successors(s, a)
+            if t == OUTSIDE:
+                in_goal = model.goal is not None and np.all(
+                    (x >= model.goal[0]) & (x <= model.goal[1]))
+                ok = (GOAL in succ) if in_goal else (OUTSIDE in succ)
+            else:
+                ok = t in succ
+            misses += not ok
+    assert misses == 0
+    assert abst.n_cells == part.size and abst.n_transitions > part.size
