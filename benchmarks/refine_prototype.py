@@ -1,13 +1,12 @@
-"""PROTOTYPE (branch adaptive-partition, not on main): how far refinement along the worst-case
-tube from the start region takes gymnasium's MountainCar-v0, against the uniform grids.
+"""PROTOTYPE (branch adaptive-partition, not on main): how far refinement from the start region
+takes gymnasium's MountainCar-v0, against the uniform grids.
 
-The abstraction over the leaves is a sketch: the interval image of the map over each leaf (the
-flat tape of ``grid_tape(f, [x, u])``), no float-evaluation margin, the goal decided on the
-float leaf boxes. It is for measuring leaves against certified worst cases, not for
-certificates. Each round rebuilds everything, solves the games, picks leaves by --rule (the
-closed loop's tube from the start region, the worst-case critical paths, every leaf, the
-reachable ones, those with a gap), adds with --balance the successor leaves that would stay
-coarser than a split leaf, and splits them, velocity first (twice as often as position).
+The abstraction over the leaves is ``certq.abstraction.leaves.abstract_leaves`` (sound: the
+grid's enclosures, "jacobian" by default, with their float margins). Each round rebuilds
+everything, solves the games, picks leaves by --rule (the closed loop's tube from the start
+region, the worst-case critical paths, every leaf, the reachable ones, those with a gap), adds
+with --balance the successor leaves that would stay coarser than a split leaf, and splits
+them, velocity first (twice as often as position).
 
     OMP_NUM_THREADS=1 PYTHONPATH=. python benchmarks/refine_prototype.py --base 500 \
         --budget 2000000 --rule tube --balance 8
@@ -23,50 +22,13 @@ import numpy as np
 import certq
 from certq.abstraction import Abstraction, concat_ranges
 from certq.abstraction.grid import Grid, InputSet
+from certq.abstraction.leaves import abstract_leaves
 from certq.abstraction.partition import Partition
-from certq.inclusion.bounds import bounds_of, grid_tape
 
 U = np.array([[-1.0], [0.0], [1.0]])
 SLACK = 0
 """Levels a successor leaf may lag behind the leaf whose pair lists it, under --balance (0:
 as fine along every axis; 1, the 2:1 rule, measured worse)."""
-
-
-class Leaves:
-    """What the solvers read of a grid: its size."""
-
-    def __init__(self, part: Partition) -> None:
-        self.size = part.size
-
-
-def abstraction(model: certq.Model, part: Partition, tape) -> Abstraction:
-    lo, hi = part.bounds(np.arange(part.size))
-    b = bounds_of(tape, [(lo, hi), (U, U)])
-    n, k = part.size, len(U)
-    shape = (n, k)
-    blo = np.stack([np.broadcast_to(b.entry(i)[0], shape).reshape(-1) for i in range(2)], 1)
-    bhi = np.stack([np.broadcast_to(b.entry(i)[1], shape).reshape(-1) for i in range(2)], 1)
-    s_lo, s_hi = model.state_bounds
-    g_lo, g_hi = model.goal
-    goal_inside = np.all((lo >= g_lo) & (hi <= g_hi), axis=1)
-    goal_meets = np.all((lo <= g_hi) & (hi >= g_lo), axis=1)
-    live = ~np.repeat(goal_inside, k)
-    out = np.any((blo < s_lo) | (bhi > s_hi) | np.isnan(blo) | np.isnan(bhi), axis=1) & live
-    blo[~live] = np.inf  # terminal rows stay empty
-    indptr, ids = part.meeting(blo, bhi)
-    counts = np.diff(indptr) + out
-    full = np.zeros(n * k + 1, np.int64)
-    np.cumsum(counts, out=full[1:])
-    indices = np.empty(int(full[-1]), np.int32)
-    pos = concat_ranges(full[:-1], np.diff(indptr))
-    indices[pos] = ids
-    indices[full[1:][out] - 1] = n
-    zeros = np.zeros(n, bool)
-    return Abstraction(model=model, grid=Leaves(part), inputs=InputSet([-1.0], [1.0], values=U),
-                       method="interval", indptr=full, indices=indices,
-                       g_low=np.full(shape, -1.0), g_high=np.full(shape, -1.0),
-                       goal_inside=goal_inside, goal_meets=goal_meets, avoid_inside=zeros,
-                       avoid_meets=zeros.copy())
 
 
 def tube(abst: Abstraction, policy: np.ndarray | None, start: np.ndarray) -> np.ndarray:
@@ -157,6 +119,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--base", type=int, default=250)
     ap.add_argument("--budget", type=int, default=1_000_000)
+    ap.add_argument("--enclosure", default="jacobian")
     ap.add_argument("--rule", default="tube", choices=["tube", "all", "reach-all", "gap",
                                                        "gap-tube", "critical"])
     ap.add_argument("--balance", type=int, default=0, help="passes of 2:1 balance along the "
@@ -166,13 +129,13 @@ def main() -> None:
                     "critical leaves' pairs, this many steps")
     args = ap.parse_args()
     model = certq.load_model("mountain_car_gym")
-    tape = grid_tape(model.next_state, [model.x, model.u])
+    inputs = InputSet(*model.input_bounds, values=U)
     part = Partition.uniform(Grid(*model.state_bounds, [args.base, args.base]))
     starts = np.stack([np.linspace(-0.6, -0.4, 4001), np.zeros(4001)], 1)
     t0 = time.process_time()
     while True:
         c0 = time.process_time()
-        abst = abstraction(model, part, tape)
+        abst = abstract_leaves(model, part, inputs, args.enclosure)
         sol = certq.solve(abst, 0.99)
         steps = sol.history["steps_low"]
         start = np.unique(part.cell_of(starts))
