@@ -120,6 +120,9 @@ def main() -> None:
     ap.add_argument("--base", type=int, default=250)
     ap.add_argument("--budget", type=int, default=1_000_000)
     ap.add_argument("--enclosure", default="jacobian")
+    ap.add_argument("--axis", default="velocity", choices=["velocity", "alternate", "position"],
+                    help="which axis a leaf is split along: velocity twice as often, each in "
+                    "turn, or position twice as often")
     ap.add_argument("--rule", default="tube", choices=["tube", "all", "reach-all", "gap",
                                                        "gap-tube", "critical"])
     ap.add_argument("--balance", type=int, default=0, help="passes of 2:1 balance along the "
@@ -160,7 +163,12 @@ def main() -> None:
               f"total {time.process_time() - t0:6.1f} s", flush=True)
         nodes = part.leaf_nodes[visit]
         lv = part.levels[nodes].astype(int)
-        axes = np.where(lv[:, 1] <= lv[:, 0] + 1, 1, 0)
+        if args.axis == "velocity":
+            axes = np.where(lv[:, 1] <= lv[:, 0] + 1, 1, 0)
+        elif args.axis == "position":
+            axes = np.where(lv[:, 0] <= lv[:, 1] + 1, 0, 1)
+        else:
+            axes = np.where(lv[:, 1] <= lv[:, 0], 1, 0)
         visit, axes = balanced(abst, part, visit, axes, args.balance)
         if part.size + visit.size > args.budget:
             break
