@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1] / "certq"
 
 # The stages in pipeline order; a module may import from its own stage and the ones above it.
 STAGES = ["_version", "_checks", "_executors", "native", "inclusion", "model", "abstraction", "solution",
-          "solvers", "certificate", "backends", "ui"]
+          "solvers", "refinement", "certificate", "backends", "ui"]
 TOP = len(STAGES)  # certq/__init__.py and __main__.py: the public face, may import anything
 LIMITS = {"lines": 400, "function_lines": 60}
 

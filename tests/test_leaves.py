@@ -9,7 +9,7 @@ import pytest
 
 import certq
 from certq.abstraction.grid import GOAL, OUTSIDE, Grid, InputSet
-from certq.abstraction.leaves import abstract_leaves
+from certq.abstraction.leaves import abstract_leaves, split_abstraction
 from certq.abstraction.partition import Partition
 
 THREE = [[-1.0], [0.0], [1.0]]
@@ -87,3 +87,30 @@ def test_every_sampled_successor_is_in_its_pairs_successor_set(name, seed):
             misses += not ok
     assert misses == 0
     assert abst.n_cells == part.size and abst.n_transitions > part.size
+
+
+FIELDS = ("indptr", "indices", "g_low", "g_high", "goal_inside", "goal_meets", "avoid_inside",
+          "avoid_meets")
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+@pytest.mark.parametrize("enclosure", ["jacobian", "interval"])
+def test_a_split_rebuilds_what_it_changes_and_equals_a_build_from_scratch(name, enclosure):
+    model = MODELS[name]()
+    inputs = InputSet(*model.input_bounds, values=THREE)
+    rng = np.random.default_rng(7)
+    abst = abstract_leaves(model, Partition.uniform(Grid(*model.state_bounds, [9, 7])), inputs,
+                           enclosure)
+    for chosen in (rng.choice(abst.n_cells, 20, replace=False), np.arange(abst.n_cells),
+                   np.array([0, abst.n_cells - 1]), np.zeros(0, np.int64)):
+        abst = split_abstraction(abst, chosen, rng.integers(0, 2, chosen.size))
+        fresh = abstract_leaves(model, abst.grid, inputs, enclosure)
+        for field in FIELDS:
+            mine, theirs = getattr(abst, field), getattr(fresh, field)
+            assert mine.dtype == theirs.dtype and np.array_equal(mine, theirs), field
+
+
+def test_split_abstraction_refuses_a_grids_abstraction():
+    model = certq.load_model("van_der_pol")
+    with pytest.raises(ValueError, match="over a Partition"):
+        split_abstraction(certq.abstract(model, cells=[5, 5], input_values=THREE), [0], 0)

@@ -97,6 +97,22 @@ class Grid:
                             zip(self.centres, self.edges)]
         self.widths = (self.hi - self.lo) / self.counts
 
+    def describe(self) -> str:
+        """How a report names the grid: its cells per dimension."""
+        return " x ".join(map(str, self.shape))
+
+    def share(self, mask: np.ndarray) -> float:
+        """The share of the state box's volume in the cells of ``mask`` (n_cells,) bool."""
+        return float(np.mean(mask)) if np.size(mask) else 0.0
+
+    def layout(self) -> list[int]:
+        """The grid as saved files record it: its cells per dimension."""
+        return list(self.shape)
+
+    def identity(self) -> list[np.ndarray]:
+        """The arrays that define the grid (an abstraction's digest hashes them)."""
+        return list(self.edges)
+
     def axis_boxes(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) of the cells along axis k, each of shape (K_k, 1)."""
         e = self.edges[k]

@@ -19,12 +19,14 @@ its index in the grid refined to that level) and ``child`` (the lower half; the 
 from __future__ import annotations
 
 import ctypes
+from functools import cached_property
 
 import numpy as np
 
 from certq import native
 from certq.abstraction.csr import concat_ranges
 from certq.abstraction.grid import MAX_CELLS, OUTSIDE, Grid, exact_edges
+from certq.inclusion import up
 
 MAX_LEVEL = 40
 """Splits of one base cell along one axis at most; the refined grids stop at MAX_CELLS cells an
@@ -64,6 +66,76 @@ class Partition:
     def dim(self) -> int:
         return self.base.dim
 
+    @property
+    def lo(self) -> np.ndarray:
+        return self.base.lo
+
+    @property
+    def hi(self) -> np.ndarray:
+        return self.base.hi
+
+    @property
+    def depth(self) -> int:
+        """The most splits of one base cell on the way to a leaf (0 for the base grid)."""
+        return int(self.levels[self.leaf_nodes].sum(axis=1).max(initial=0))
+
+    def describe(self) -> str:
+        """How a report names the partition: its leaves and its base grid."""
+        return f"{self.size:,} leaves over {' x '.join(map(str, self.base.shape))}"
+
+    def share(self, mask: np.ndarray) -> float:
+        """The share of the state box's volume in the leaves of ``mask`` (size,) bool: a leaf
+        of levels l is 2^-(sum l) of its base cell."""
+        depth = self.levels[self.leaf_nodes[np.asarray(mask, bool)]].sum(axis=1)
+        return float(np.sum(np.exp2(-depth.astype(float)))) / self.base.size
+
+    def layout(self) -> dict:
+        """The partition as saved files record it: its base grid and its number of leaves
+        (the digest of an abstraction over it covers the split tree)."""
+        return {"base": list(self.base.shape), "leaves": self.size}
+
+    def identity(self) -> list[np.ndarray]:
+        """The arrays that define the partition (an abstraction's digest hashes them)."""
+        return [*self.base.edges, self.axis, self.levels, self.index, self.child]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The split tree, for :meth:`from_arrays` (the base grid is saved apart)."""
+        return {"axis": self.axis, "levels": self.levels, "index": self.index,
+                "child": self.child}
+
+    @classmethod
+    def from_arrays(cls, base: Grid, arrays: dict) -> Partition:
+        """The partition of :meth:`arrays` over ``base``; ValueError where they do not form a
+        split tree of it (each half one level finer than its node along the node's axis)."""
+        axis, levels, index, child = (np.asarray(arrays[k]) for k in
+                                      ("axis", "levels", "index", "child"))
+        n, d = base.size, base.dim
+        root = cls.uniform(base)
+        inner = np.flatnonzero(axis >= 0) if axis.ndim == 1 else np.zeros(0, np.int64)
+        ok = (axis.ndim == 1 and axis.size >= n and levels.shape == (axis.size, d)
+              and index.shape == (axis.size, d) and child.shape == axis.shape
+              and np.all(axis < d) and np.array_equal(levels[:n], root.levels)
+              and np.array_equal(index[:n], root.index))
+        if ok and inner.size:
+            c = child[inner].astype(np.int64)
+            ok = bool(np.all((c >= n) & (c + 1 < axis.size)) and np.array_equal(
+                np.sort(np.concatenate([c, c + 1])), np.arange(n, axis.size)))
+            if ok:
+                k = axis[inner].astype(np.int64)
+                for half in (0, 1):
+                    step = np.zeros((inner.size, d), np.int64)
+                    step[np.arange(inner.size), k] = 1
+                    want_level = levels[inner].astype(np.int64) + step
+                    want_index = index[inner].astype(np.int64) * (1 + step) + half * step
+                    ok &= np.array_equal(levels[c + half], want_level) and \
+                        np.array_equal(index[c + half], want_index)
+        elif ok:
+            ok = axis.size == n
+        if not ok:
+            raise ValueError("the arrays are not a split tree of the base grid")
+        return cls(base, axis.astype(np.int8), levels.astype(np.uint8),
+                   index.astype(np.int64), child.astype(np.int64))
+
     # ------------------------------------------------------------------ geometry
     def edge(self, k: int, level: np.ndarray, i: np.ndarray) -> np.ndarray:
         """Edge i of axis k in the base grid refined 2^level times along it: the float edge
@@ -96,12 +168,33 @@ class Partition:
             hi[:, k] = exact_edges(self.base.lo[k], self.base.hi[k], count, i + 1, hi[:, k])[1]
         return lo, hi
 
-    def leaves_where(self, box: tuple, test, exact: bool = False) -> np.ndarray:
-        """Per leaf, (size,) bool: ``test(lo, hi, box)`` (``box_meets``, ``box_inside`` of
-        certq.abstraction.grid) of its closed box, float or with ``exact`` the box that holds
-        the exact leaf too, as :meth:`Grid.cells_where`."""
-        all_leaves = np.arange(self.size)
-        lo, hi = self.exact_bounds(all_leaves) if exact else self.bounds(all_leaves)
+    def cell_bounds(self, S: object) -> tuple[np.ndarray, np.ndarray]:
+        """Closed boxes (lo, hi) of leaves: shape (dim,) for an int, (N, dim) for an array, as
+        :meth:`Grid.cell_bounds`."""
+        lo, hi = self.bounds(S)
+        return (lo[0], hi[0]) if np.ndim(S) == 0 else (lo, hi)
+
+    @cached_property
+    def half_widths(self) -> list[np.ndarray]:
+        """Per axis, each leaf's half-width about its centre, rounded up (as
+        :attr:`Grid.half_widths`: every point of a leaf is within it of the centre)."""
+        lo, hi = self.bounds(np.arange(self.size))
+        centre = (lo + hi) / 2
+        return [up(np.maximum(centre[:, k] - lo[:, k], hi[:, k] - centre[:, k]))
+                for k in range(self.dim)]
+
+    def centres(self, leaves: object) -> np.ndarray:
+        """The leaves' centres (N, dim), the points a controller is simulated from."""
+        lo, hi = self.bounds(leaves)
+        return (lo + hi) / 2
+
+    def cells_where(self, box: tuple, test, exact: bool = False,
+                    leaves: np.ndarray | None = None) -> np.ndarray:
+        """Per leaf (of ``leaves``, by default all), bool: ``test(lo, hi, box)`` (``box_meets``,
+        ``box_inside`` of certq.abstraction.grid) of its closed box, float or with ``exact``
+        the box that holds the exact leaf too, as :meth:`Grid.cells_where`."""
+        leaves = np.arange(self.size) if leaves is None else leaves
+        lo, hi = self.exact_bounds(leaves) if exact else self.bounds(leaves)
         return test(lo, hi, box)
 
     def _middle(self, nodes: np.ndarray) -> np.ndarray:
@@ -206,6 +299,13 @@ class Partition:
         return box, cell
 
     # ---------------------------------------------------------------- refinement
+    def can_split(self, leaves: np.ndarray, axes: np.ndarray) -> np.ndarray:
+        """Per leaf, whether its halves along its axis stay within MAX_LEVEL splits and
+        MAX_CELLS cells an axis (axes in [0, dim))."""
+        level = self.levels[self.leaf_nodes[leaves], axes].astype(np.int64)
+        counts = np.asarray(self.base.shape, np.int64)[axes]
+        return (level < MAX_LEVEL) & (counts << (level + 1) <= MAX_CELLS)
+
     def split(self, leaves: object, axes: object) -> Partition:
         """A new partition with each listed leaf split in halves along its axis (``axes``: one
         per leaf, or one for all). Leaves are numbered in the order of their nodes: the leaves
@@ -218,9 +318,7 @@ class Partition:
         if np.any((axes < 0) | (axes >= self.dim)):
             raise ValueError(f"split axes must be in [0, {self.dim}), got {np.unique(axes)}")
         nodes = self.leaf_nodes[leaves]
-        counts = np.asarray(self.base.shape, np.int64)[axes]
-        if np.any((self.levels[nodes, axes] >= MAX_LEVEL)
-                  | (counts << (self.levels[nodes, axes].astype(np.int64) + 1) > MAX_CELLS)):
+        if not np.all(self.can_split(leaves, axes)):
             raise ValueError(f"a leaf would be split more than MAX_LEVEL={MAX_LEVEL} times "
                              f"along one axis, or finer than {MAX_CELLS} cells along it")
         n, m = self.axis.size, nodes.size

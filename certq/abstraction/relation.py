@@ -21,6 +21,7 @@ from certq import native
 from certq.abstraction.enclosures import METHODS
 from certq.abstraction.reverse import Reverse
 from certq.abstraction.grid import GOAL, OUTSIDE, Grid, InputSet
+from certq.abstraction.partition import Partition
 from certq.model import Model
 
 
@@ -29,7 +30,7 @@ class Abstraction:
     """Sigma_D: cells, input cells, the transition relation and the reward bounds."""
 
     model: Model
-    grid: Grid
+    grid: Grid | Partition  # the cells: a uniform grid, or the leaves of a partition
     inputs: InputSet
     method: str  # the enclosure (see ``enclosure``); the name saved in files
     indptr: np.ndarray  # (n_cells * n_inputs + 1,), pair p = cell * n_inputs + input
@@ -166,13 +167,13 @@ class Abstraction:
         h = hashlib.sha256()
         for arr in (self.indptr, self.indices, self.g_low, self.g_high, self.goal_inside,
                     self.goal_meets, self.avoid_inside, self.avoid_meets, self.inputs.lo,
-                    self.inputs.hi, *self.grid.edges):
+                    self.inputs.hi, *self.grid.identity()):
             h.update(np.ascontiguousarray(arr).tobytes())
         h.update(f"{self.model.name}|{self.method}".encode())
         return h.hexdigest()[:20]
 
     def __repr__(self) -> str:
-        return (f"Abstraction({self.model.name!r}, cells={self.grid.shape}, "
+        return (f"Abstraction({self.model.name!r}, cells={self.grid.describe()!r}, "
                 f"inputs={self.n_inputs}, method={self.method!r}, "
                 f"transitions={self.n_transitions}, {self.nbytes / 2**20:.1f} MiB)")
 

@@ -1,4 +1,4 @@
-"""Stage 8, backends: where else a build or a solve may run. Each registers itself with
+"""Stage 9, backends: where else a build or a solve may run. Each registers itself with
 certq._executors by name and is imported on first use, so an optional library (dask) is needed
 only by those who ask for it.
 

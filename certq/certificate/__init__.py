@@ -1,4 +1,4 @@
-"""Stage 7, the certificate: certify() runs the pipeline, and each guarantee is computed here:
+"""Stage 8, the certificate: certify() runs the pipeline, and each guarantee is computed here:
 epsilon (a posteriori and a priori), the LMI stability condition, the worst-case steps to the
 goal, the Lipschitz constants they need.
 

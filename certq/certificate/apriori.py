@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from certq._checks import check_gamma, check_horizon, check_instance, check_lipschitz, check_real
-from certq.abstraction import Abstraction
+from certq.abstraction import Abstraction, Partition
 from certq.certificate.lipschitz import lipschitz_constants
 from certq.certificate.rounding import add_up, div_up, mul_up
 from certq.certificate.stability import lipschitz_recursion, recursion_limit
@@ -116,6 +116,8 @@ def successor_spread(abst: Abstraction) -> Spread:
     starts = abst.indptr[:-1][has].astype(np.int64)
     real = abst.indices < abst.n_cells
     ids = np.where(real, abst.indices, 0).astype(np.int64)
+    if isinstance(abst.grid, Partition):
+        return _hull_spread(abst, has, starts, real, ids)
     multi = np.unravel_index(ids, abst.grid.shape)
     to_any = np.zeros(abst.n_pairs)
     between = np.zeros(abst.n_pairs)
@@ -138,6 +140,28 @@ def successor_spread(abst: Abstraction) -> Spread:
         w2 = np.maximum(w2, np.where(d2 > 0, up(d2), 0.0))
     to_any[has], between[has], single[has] = w1, w2, single_has
     return Spread(to_any, between, single)
+
+
+def _hull_spread(abst: Abstraction, has: np.ndarray, starts: np.ndarray, real: np.ndarray,
+                 ids: np.ndarray) -> Spread:
+    """w1, w2 and single over a partition's leaves, whose sizes differ: a point of the
+    successor box and the points of every successor leaf lie in the hull [L, H] of those
+    leaves, so H - L (rounded up) bounds both distances along each axis."""
+    to_any = np.zeros(abst.n_pairs)
+    single = np.zeros(abst.n_pairs, bool)
+    n_real = np.add.reduceat(real.astype(np.int64), starts) if starts.size else starts
+    single[has] = n_real <= 1  # as the grid reads a pair of pseudo-successors only
+    if not has.any():
+        return Spread(to_any, to_any.copy(), single)
+    lo, hi = abst.grid.bounds(np.arange(abst.n_cells))
+    width = np.zeros(starts.size)
+    for d in range(abst.grid.dim):
+        first = np.minimum.reduceat(np.where(real, lo[ids, d], np.inf), starts)
+        last = np.maximum.reduceat(np.where(real, hi[ids, d], -np.inf), starts)
+        span = np.where(last >= first, last - first, 0.0)
+        width = np.maximum(width, np.where(span > 0, up(span), 0.0))
+    to_any[has] = width
+    return Spread(to_any, to_any.copy(), single)
 
 
 def _not_applicable(abst: Abstraction) -> list[str]:

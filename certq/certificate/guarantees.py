@@ -118,7 +118,7 @@ class Reach(NamedTuple):
     """The reach certificate of the low controller (all None / 0 without a goal)."""
 
     steps: np.ndarray | None  # (n_cells,) certified steps of the model's map to the goal
-    winning_share: float  # the share of cells where that is finite
+    winning_share: float  # the share of the state box's volume where that is finite
     start_steps: float | None  # the most steps from the start box, if one is given
 
 
@@ -130,4 +130,4 @@ def reach(abst: Abstraction, low_policy: np.ndarray, start: tuple | None) -> Rea
         return Reach(None, 0.0, None)
     steps = reach_steps(abst, low_policy) * abst.model.steps_per_transition
     start_steps = None if start is None else region_steps(abst, steps, *start)
-    return Reach(steps, float(np.mean(np.isfinite(steps))), start_steps)
+    return Reach(steps, abst.grid.share(np.isfinite(steps)), start_steps)

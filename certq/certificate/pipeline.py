@@ -199,7 +199,7 @@ def _assemble(abst: Abstraction, sol: Solution, gamma: float, horizon: int | Non
         bounds = _bounds(abst, sol, gamma, horizon, L, L_A)
     with _timed(timings, "reach", bar):
         goal = reach(abst, gap.low_policy, start) if sol.objective != "safety" else \
-            Reach(None, float(np.mean(sol.winning)), None)
+            Reach(None, abst.grid.share(sol.winning), None)
     winning = sol.winning if sol.objective == "safety" else \
         None if goal.steps is None else np.isfinite(goal.steps)
     box = None if start is None else (np.asarray(start[0], float).tolist(),

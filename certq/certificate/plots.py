@@ -24,6 +24,7 @@ from matplotlib.colors import BoundaryNorm, ListedColormap  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from certq.abstraction import Abstraction  # noqa: E402
+from certq.certificate.raster import image_grid, plane, slice_ids  # noqa: E402
 from certq.model import Model  # noqa: E402
 from certq.solution import BatchTrajectory, TaskSolution, Trajectory  # noqa: E402
 
@@ -55,19 +56,11 @@ def _input_labels(abst: Abstraction) -> list[str]:
 
 def _slice(abst: Abstraction) -> tuple[np.ndarray, str]:
     """Cell ids of the drawn plane, shaped (K_y, K_x) for imshow, and its description."""
-    shape = abst.grid.shape
-    if len(shape) == 1:
-        return np.arange(shape[0])[None, :], ""
-    index = [np.array([s // 2]) for s in shape]
-    index[0], index[1] = np.arange(shape[0]), np.arange(shape[1])
-    mesh = np.meshgrid(*index, indexing="ij")
-    ids = np.ravel_multi_index(tuple(m.reshape(-1) for m in mesh), shape)
-    ids = ids.reshape(shape[0], shape[1]).T
-    if len(shape) == 2:
+    ids, others = slice_ids(abst.grid)
+    if not others.size:
         return ids, ""
     names = state_labels(abst.model)
-    where = ", ".join(f"{names[k]} = {abst.grid.centres[k][shape[k] // 2]:.3g}"
-                      for k in range(2, len(shape)))
+    where = ", ".join(f"{names[k + 2]} = {v:.3g}" for k, v in enumerate(others))
     return ids, f" (slice at {where})"
 
 
@@ -172,9 +165,10 @@ def plot_cell_map(abst: Abstraction, values: np.ndarray, path: str | os.PathLike
     shown[covered] = np.nan
     fig, ax = plt.subplots(figsize=(7, 5))
     if abst.grid.dim == 1:
-        ax.step(abst.grid.centres[0], shown[0], where="mid", color="k", lw=1.2)
+        x = image_grid(abst.grid).centres[0]
+        ax.step(x, shown[0], where="mid", color="k", lw=1.2)
         for mask, colour, _ in layers:
-            ax.fill_between(abst.grid.centres[0], 0, 1, where=mask[0], step="mid", color=colour,
+            ax.fill_between(x, 0, 1, where=mask[0], step="mid", color=colour,
                             transform=ax.get_xaxis_transform())
         _frame(ax, abst.model, curve=True)
         ax.set_ylabel(label)
@@ -217,10 +211,9 @@ def plot_trajectories(model: Model, trajectories: Sequence[Trajectory] | BatchTr
     else:
         if reach is not None:
             abst, steps = reach
-            finite = np.isfinite(np.asarray(steps)).reshape(abst.grid.shape)
             # The plane of the runs: certified for some value of the other states.
-            plane = finite.reshape(finite.shape[:2] + (-1,)).any(axis=2).T
-            ax.imshow(np.where(plane, 1.0, np.nan), origin="lower", extent=_extent(abst),
+            shown = plane(abst.grid, np.isfinite(np.asarray(steps)))
+            ax.imshow(np.where(shown, 1.0, np.nan), origin="lower", extent=_extent(abst),
                       aspect="auto", cmap=ListedColormap(["#c6dbef"]),
                       interpolation="nearest")
             others = ", ".join(state_labels(model)[2:])
@@ -257,9 +250,8 @@ def plot_task(solution: TaskSolution, path: str | os.PathLike, title: str,
     outlined and named, the avoid boxes, and ``runs`` (arrays (T, n) of states)."""
     abst, model = solution.abstraction, solution.abstraction.model
     fig, ax = plt.subplots(figsize=(7, 5.5))
-    won = solution.winning.reshape(abst.grid.shape)
-    plane = won.reshape(won.shape[:2] + (-1,)).any(axis=2).T
-    ax.imshow(np.where(plane, 1.0, np.nan), origin="lower", extent=_extent(abst), aspect="auto",
+    shown = plane(abst.grid, solution.winning)
+    ax.imshow(np.where(shown, 1.0, np.nan), origin="lower", extent=_extent(abst), aspect="auto",
               cmap=ListedColormap(["#c6dbef"]), interpolation="nearest")
     others = ", ".join(state_labels(model)[2:])
     ax.add_patch(Rectangle((0, 0), 0, 0, facecolor="#c6dbef", edgecolor="#737373",

@@ -29,7 +29,8 @@ from __future__ import annotations
 import numpy as np
 
 from certq._checks import check_instance
-from certq.abstraction import Abstraction
+from certq.abstraction import Abstraction, Partition
+from certq.abstraction.grid import box_meets
 from certq.solvers import policy_steps
 
 
@@ -58,6 +59,8 @@ def region_cells(abst: Abstraction, lo: object, hi: object) -> np.ndarray:
                          f"with lo <= hi; got {lo.tolist()}, {hi.tolist()}")
     if np.any(hi < grid.lo) or np.any(lo > grid.hi):
         raise ValueError(f"the region [{lo.tolist()}, {hi.tolist()}] does not meet the state box")
+    if isinstance(grid, Partition):
+        return np.flatnonzero(grid.cells_where((lo, hi), box_meets))
     ranges = []
     for k in range(grid.dim):
         first, last = grid.index_range(np.maximum(lo[k], grid.lo[k]),

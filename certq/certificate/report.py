@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from certq.abstraction import Abstraction
+from certq.abstraction import Abstraction, Grid, Partition
 from certq.certificate.guarantees import GapProfile, half_widths
 from certq.certificate.reach import region_steps
 from certq.model import Model
@@ -106,11 +106,10 @@ class Certificate:
     def summary(self) -> str:
         """The guarantees in plain words, with their conditions."""
         a, s = self.abstraction, self.solution
-        cells = " x ".join(str(c) for c in a.grid.shape)
         inputs = (f"{a.n_inputs} input values" if a.inputs.is_finite_set
                   else f"{a.n_inputs} input cells")
         lines = [f"certq certificate for {self.model.name!r}",
-                 f"  abstraction: {cells} cells, {inputs}, method {a.method!r}, "
+                 f"  abstraction: {_cells(a)}, {inputs}, method {a.method!r}, "
                  f"{a.n_transitions:,} transitions",
                  f"  tables: solver {s.solver!r}, {s.iterations} iterations, gamma = {self.gamma}"
                  + (f", horizon N = {self.horizon}" if self.horizon is not None else ""),
@@ -131,7 +130,7 @@ class Certificate:
             if self.reach_steps is not None else np.zeros(0)
         out = {
             "model": self.model.name,
-            "abstraction": {"cells": list(a.grid.shape), "n_inputs": a.n_inputs,
+            "abstraction": {"cells": a.grid.layout(), "n_inputs": a.n_inputs,
                             "input_values": a.inputs.is_finite_set,
                             "inputs": a.inputs.centres.tolist(), "method": a.method,
                             "transitions": a.n_transitions, "digest": a.digest,
@@ -204,6 +203,12 @@ class Certificate:
                 f"box)", "steps, at most", unreached="not certified",
                 marked=[(a.goal_inside, GOAL_COLOUR, "in the goal")] if nothing else (),
                 note=NOTHING_CERTIFIED if nothing else None))
+        if isinstance(a.grid, Partition):
+            depth = a.grid.levels[a.grid.leaf_nodes].sum(axis=1)
+            written.append(plots.plot_cell_map(
+                a, depth, out / "leaves.png",
+                f"{name}: {a.grid.describe()}, by their splits", "splits of the base cell",
+                cmap="cividis"))
         return written
 
     @property
@@ -280,6 +285,12 @@ class Certificate:
 
 def _finite_max(values: np.ndarray) -> float:
     return float(np.max(values)) if values.size else 0.0
+
+
+def _cells(abst: Abstraction) -> str:
+    """The cells in words: "400 x 400 cells", or a partition's leaves over its base grid."""
+    grid = abst.grid
+    return f"{grid.describe()} cells" if isinstance(grid, Grid) else grid.describe()
 
 
 def _bullet(text: str) -> str:

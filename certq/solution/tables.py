@@ -120,7 +120,7 @@ class Solution:
         abst = self.abstraction
         return {
             "format": FORMAT, "format_version": FORMAT_VERSION, "certq_version": VERSION,
-            "model": abst.model.name, "cells": list(abst.grid.shape),
+            "model": abst.model.name, "cells": abst.grid.layout(),
             "state_bounds": [abst.grid.lo.tolist(), abst.grid.hi.tolist()],
             "inputs": [abst.inputs.lo.tolist(), abst.inputs.hi.tolist()],
             "method": abst.method, "digest": abst.digest, "gamma": self.gamma,
@@ -181,7 +181,7 @@ def _check_match(meta: dict, abst: Abstraction, path: str) -> None:
     """Refuse a saved solution whose abstraction is not ``abst``, saying what differs."""
     checks = [
         ("model", meta["model"], abst.model.name),
-        ("grid (cells per dimension)", meta["cells"], list(abst.grid.shape)),
+        ("grid (cells per dimension)", meta["cells"], abst.grid.layout()),
         ("state bounds", meta["state_bounds"], [abst.grid.lo.tolist(), abst.grid.hi.tolist()]),
         ("input set", meta["inputs"], [abst.inputs.lo.tolist(), abst.inputs.hi.tolist()]),
         ("abstraction method", meta["method"], abst.method),

@@ -1,0 +1,126 @@
+"""Which leaves a refinement round splits, and along which axis.
+
+The rule, in order:
+
+1. **Where it matters.** With a start region: the leaves the closed loop of the "low"
+   controller may visit from it in the abstraction (its tube: the start leaves and, step by
+   step, every successor of their chosen pair), since the worst case from ``start`` is the
+   longest path through them. Without one: the boundary of the winning set, the live leaves
+   not won that have a pair with a won successor (or the goal beyond the box), since those are
+   the leaves a finer abstraction may win.
+2. **Largest gap first.** Those leaves are ranked by ``q_high - q_low`` at the controller's
+   input, largest first (ties by id), and as many are taken as the leaf budget allows.
+3. **Along the coarsest axis.** A leaf is split along the axis it has been split least often
+   along (ties: the first such axis).
+4. **Flow balance.** A successor leaf (of any pair of a split leaf) that would stay coarser
+   than that leaf along some axis is split too, along that axis, for a few passes. Without it
+   a fine leaf whose successor box reaches a coarse neighbour inherits that neighbour's worst
+   case: on the mountain car, refining the tube alone did worse than uniform grids; with the
+   balance it does better (docs/abstraction.md, "Adaptive partitions").
+
+Every step is an array operation over the leaves or the transitions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from certq.abstraction import Abstraction, Partition, concat_ranges
+
+BALANCE_PASSES = 8
+"""Passes of the flow balance: each adds the successors that would stay coarser than a leaf
+split in the pass before."""
+
+
+def successors_of(abst: Abstraction, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(owner, successor leaf) for every leaf successor of ``pairs``: owner indexes ``pairs``;
+    the pseudo-successors OUTSIDE and GOAL are left out."""
+    lo = abst.indptr[pairs].astype(np.int64)
+    n = abst.indptr[pairs + 1].astype(np.int64) - lo
+    succ = abst.indices[concat_ranges(lo, n)].astype(np.int64)
+    owner = np.repeat(np.arange(pairs.size), n)
+    real = succ < abst.n_cells
+    return owner[real], succ[real]
+
+
+def tube(abst: Abstraction, policy: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """The leaves the closed loop under ``policy`` may visit from the leaves ``start`` in the
+    abstraction (breadth first, one array step per depth), sorted."""
+    seen = np.zeros(abst.n_cells, bool)
+    seen[start] = True
+    front = np.unique(start)
+    while front.size:
+        _, succ = successors_of(abst, front * abst.n_inputs + policy[front])
+        front = np.unique(succ[~seen[succ]])
+        seen[front] = True
+    return np.flatnonzero(seen)
+
+
+def boundary(abst: Abstraction, winning: np.ndarray) -> np.ndarray:
+    """The live leaves not won with some pair whose successors hold a won leaf or GOAL."""
+    losing = np.flatnonzero(~winning & ~abst.terminal)
+    k = abst.n_inputs
+    pairs = (losing[:, None] * k + np.arange(k)).reshape(-1)
+    lo = abst.indptr[pairs].astype(np.int64)
+    n = abst.indptr[pairs + 1].astype(np.int64) - lo
+    succ = abst.indices[concat_ranges(lo, n)].astype(np.int64)
+    good = np.append(winning, [False, True])[succ]  # OUTSIDE never, GOAL always
+    owner = np.repeat(np.arange(pairs.size) // k, n)
+    return np.unique(losing[owner[good]])
+
+
+def split_axes(partition: Partition, leaves: np.ndarray) -> np.ndarray:
+    """The axis each leaf is split along: the one it has been split least often along."""
+    return np.argmin(partition.levels[partition.leaf_nodes[leaves]], axis=1)
+
+
+def balanced(abst: Abstraction, leaves: np.ndarray, axes: np.ndarray,
+             passes: int = BALANCE_PASSES) -> tuple[np.ndarray, np.ndarray]:
+    """``leaves`` (split along ``axes``) with the successor leaves that would stay coarser
+    than a split leaf whose pair lists them, each split along its largest lag, pass after
+    pass; a leaf is split once a round."""
+    part = abst.grid
+    after = part.levels[part.leaf_nodes].astype(np.int64)
+    after[leaves, axes] += 1
+    chosen = np.zeros(abst.n_cells, bool)
+    chosen[leaves] = True
+    out_leaves, out_axes, front = [leaves], [axes], leaves
+    k = abst.n_inputs
+    for _ in range(passes):
+        owner, succ = successors_of(abst, (front[:, None] * k + np.arange(k)).reshape(-1))
+        owner = front[owner // k]
+        keep = ~chosen[succ] & ~abst.terminal[succ]
+        owner, succ = owner[keep], succ[keep]
+        lag = after[owner] - after[succ]
+        axis = np.argmax(lag, axis=1)
+        behind = lag[np.arange(succ.size), axis] > 0
+        succ, axis = succ[behind], axis[behind]
+        succ, first = np.unique(succ, return_index=True)
+        axis = axis[first]
+        fits = part.can_split(succ, axis)
+        succ, axis = succ[fits], axis[fits]
+        if not succ.size:
+            break
+        after[succ, axis] += 1
+        chosen[succ] = True
+        out_leaves.append(succ)
+        out_axes.append(axis)
+        front = succ
+    return np.concatenate(out_leaves), np.concatenate(out_axes)
+
+
+def pick(abst: Abstraction, candidates: np.ndarray, gap: np.ndarray,
+         room: int) -> tuple[np.ndarray, np.ndarray]:
+    """The leaves to split this round and their axes: the candidates of largest gap first,
+    balanced along the flow, as many as keep the leaves within ``room`` more (each split adds
+    one leaf). None when not even one candidate fits."""
+    candidates = candidates[np.argsort(-gap[candidates], kind="stable")]
+    candidates = candidates[abst.grid.can_split(candidates, split_axes(abst.grid, candidates))]
+    take = min(candidates.size, room)
+    while take > 0:
+        chosen = candidates[:take]
+        leaves, axes = balanced(abst, chosen, split_axes(abst.grid, chosen))
+        if leaves.size <= room:
+            return leaves, axes
+        take = min(take - 1, take * room // leaves.size)
+    return np.zeros(0, np.int64), np.zeros(0, np.int64)
