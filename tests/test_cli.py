@@ -131,3 +131,48 @@ def test_python_dash_m() -> None:
     done = subprocess.run([sys.executable, "-m", "certq", "models"], capture_output=True,
                           text=True, timeout=120)
     assert done.returncode == 0 and "mountain_car_gym" in done.stdout
+
+
+def test_refine_writes_a_folder_that_simulate_and_export_read_back(tmp_path: Path,
+                                                                   capsys) -> None:
+    out = tmp_path / "refined"
+    assert main(["certify", "mountain_car_gym", "--cells", "40", "40", "--refine", "5000",
+                 "--start=-0.6,0;-0.4,0", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "certq: refine: round 1: 1,600 leaves" in captured.err
+    assert "leaves over 40 x 40" in captured.out and "start box" in captured.out
+    run = json.loads((out / "run.json").read_text())
+    assert run["refine"] == 5000 and run["cells"] == [40, 40]
+    assert run["start"] == [[-0.6, 0.0], [-0.4, 0.0]]
+    assert (out / "leaves.png").exists()
+    assert main(["simulate", str(out), "--x0", "-0.5", "0", "--quiet"]) == 0
+    assert main(["export", str(out), "--format", "c", "--quiet"]) == 0
+    # Without the saved abstraction, the folder's run is refined again, to the same tables.
+    (out / "abstraction.npz").unlink()
+    assert main(["simulate", str(out), "--x0", "-0.5", "0", "--quiet"]) == 0
+
+
+def test_a_damaged_split_tree_is_refused(tmp_path: Path, capsys) -> None:
+    import zipfile
+
+    out = tmp_path / "refined"
+    assert main(["certify", "mountain_car_gym", "--cells", "20", "20", "--refine", "900",
+                 "--out", str(out), "--quiet"]) == 0
+    saved = out / "abstraction.npz"
+    with zipfile.ZipFile(saved) as z:
+        files = {name: z.read(name) for name in z.namelist()}
+    with zipfile.ZipFile(saved, "w") as z:
+        for name, data in files.items():
+            if name != "partition_child.npy":
+                z.writestr(name, data)
+    _error(capsys, ["simulate", str(out), "--x0", "-0.5", "0"], "split tree is missing")
+
+
+@pytest.mark.parametrize("argv, pattern", [
+    (["--refine", "10"], "fewer than the 400 cells"),
+    (["--start=-0.6,0"], "--start needs two points"),
+    (["--start=-0.6;0.1"], "--start needs two points"),
+    (["--refine", "1000", "--method", "lipschitz"], "bounded per leaf"),
+])
+def test_refine_and_start_errors_are_one_line(capsys, argv: list[str], pattern: str) -> None:
+    _error(capsys, ["certify", "mountain_car_gym", "--cells", "20", "20", *argv], pattern)

@@ -370,3 +370,76 @@ def test_random_models_are_sound(case: tuple[Model, dict, str], seed: int) -> No
 @given(case=random_models(), seed=st.integers(0, 2**16))
 def test_random_models_are_sound_full_sweep(case: tuple[Model, dict, str], seed: int) -> None:
     _random_model_is_sound(case, seed, 5000)
+
+
+# ------------------------------------------------------------------- adaptive partitions
+LEAF_METHODS = [m for m in certq.METHODS if m != "lipschitz"]  # bounded per leaf
+FAST_LEAVES = 4_000
+SLOW_LEAVES = 60_000
+
+
+def refined_abstraction(model: Model, method: str, leaves: int, alphabet: dict,
+                        rng: np.random.Generator) -> Abstraction:
+    """Sigma_D over a partition grown by random splits of random leaves along random axes from
+    a coarse base, until about ``leaves`` leaves: leaves of every depth from 0 to about 8."""
+    inputs = certq.abstraction.InputSet(*model.input_bounds, counts=alphabet.get("inputs"),
+                                        values=alphabet.get("input_values"))
+    base = certq.abstraction.Grid(*model.state_bounds, grid_counts(model.n, leaves // 16))
+    part = certq.abstraction.Partition.uniform(base)
+    while part.size < leaves:
+        chosen = rng.choice(part.size, max(1, part.size // 3), replace=False)
+        part = part.split(chosen, rng.integers(0, model.n, chosen.size))
+    return certq.abstract_leaves(model, part, inputs, method)
+
+
+def sample_leaves(abst: Abstraction, n: int, rng: np.random.Generator
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """n (state, input) samples: a share on the leaves' own corners (the vertices a partition
+    has), the rest in leaves drawn depth by depth, so that every depth is sampled alike."""
+    part = abst.grid
+    lo, hi = part.bounds(np.arange(part.size))
+    corners = np.array(list(itertools.product((0, 1), repeat=part.dim)), bool)
+    Xv = np.unique(np.where(corners[None], hi[:, None], lo[:, None]).reshape(-1, part.dim),
+                   axis=0)
+    n_vertex = int(n * VERTEX_SHARE)
+    depth = part.levels[part.leaf_nodes].sum(axis=1)
+    live = ~abst.terminal
+    by_depth = [np.flatnonzero(live & (depth == d)) for d in np.unique(depth[live])]
+    drawn = np.concatenate([rng.choice(ids, (n - n_vertex) // len(by_depth))
+                            for ids in by_depth])
+    in_lo, in_hi = abst.input_bounds(np.arange(abst.n_inputs))
+    U_all = np.concatenate([vertices(in_lo, in_hi)[rng.integers(len(vertices(in_lo, in_hi)),
+                                                                size=n_vertex)],
+                            points_in_boxes(*abst.input_bounds(
+                                rng.integers(abst.n_inputs, size=drawn.size)), rng)])
+    X = np.concatenate([Xv[rng.integers(len(Xv), size=n_vertex)],
+                        points_in_boxes(*part.bounds(drawn), rng)])
+    return X, U_all
+
+
+def run_leaves(name: str, method: str, leaves: int, budget: int, seed: int) -> None:
+    """``budget`` samples over refined partitions of the model (both alphabets): zero misses."""
+    model = load(name)
+    rng = np.random.default_rng(seed)
+    failures, checked = [], 0
+    for alphabet in alphabets(model):
+        abst = refined_abstraction(model, method, leaves, alphabet, rng)
+        k, msg = check(model, abst, *sample_leaves(abst, budget // 2, rng))
+        checked += k
+        failures += [msg] if msg else []
+    assert not failures, "\n".join(failures)
+    assert checked >= 0.9 * budget, f"only {checked} of {budget} samples were checked"
+
+
+@pytest.mark.parametrize("method", ["jacobian", "interval"])
+@pytest.mark.parametrize("name", ["mountain_car_gym", "van_der_pol", "scots_vehicle"])
+def test_sampled_transitions_are_successors_on_partitions(name: str, method: str) -> None:
+    run_leaves(name, method, FAST_LEAVES, FAST_SAMPLES // 4, seed=3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", LEAF_METHODS)
+@pytest.mark.parametrize("name", MODEL_NAMES)
+def test_sampled_transitions_are_successors_on_partitions_full_sweep(name: str,
+                                                                     method: str) -> None:
+    run_leaves(name, method, SLOW_LEAVES, SLOW_SAMPLES, seed=4)

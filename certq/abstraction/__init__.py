@@ -18,7 +18,7 @@ from certq.abstraction.build import Builder, abstract
 from certq.abstraction.enclosures import METHODS
 from certq.abstraction.grid import GOAL, OUTSIDE, Grid, InputSet
 from certq.abstraction.labels import CellLabels, label_cells
-from certq.abstraction.leaves import abstract_leaves
+from certq.abstraction.leaves import abstract_leaves, split_abstraction
 from certq.abstraction.partition import Partition
 from certq.abstraction.csr import c_relation, concat_ranges, index_type
 from certq.abstraction.relation import Abstraction, Piece
@@ -27,4 +27,4 @@ from certq.abstraction.reverse import Reverse
 __all__ = ["BASELINE_METHODS", "GOAL", "METHODS", "OUTSIDE", "Abstraction", "Builder",
            "CellLabels", "Grid", "InputSet", "Partition", "Piece", "Reverse", "abstract",
            "abstract_leaves", "c_relation",
-           "concat_ranges", "index_type", "label_cells"]
+           "concat_ranges", "index_type", "label_cells", "split_abstraction"]

@@ -270,6 +270,22 @@ def _ids(ids: object, size: int, what: str) -> np.ndarray:
     return arr
 
 
+def region_box(lo: object, hi: object, box_lo: np.ndarray,
+               box_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A region (lo, hi) of states as two float arrays, refused unless it is a box of the
+    state box's dimension (finite, lo <= hi, it may be flat) that meets [box_lo, box_hi]."""
+    dim = np.size(box_lo)
+    lo = np.asarray(lo, float).reshape(-1)
+    hi = np.asarray(hi, float).reshape(-1)
+    if lo.shape != (dim,) or hi.shape != (dim,) or np.any(lo > hi) \
+            or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError(f"a region is a box (lo, hi) of {dim} finite numbers each, "
+                         f"with lo <= hi; got {lo.tolist()}, {hi.tolist()}")
+    if np.any(hi < box_lo) or np.any(lo > box_hi):
+        raise ValueError(f"the region [{lo.tolist()}, {hi.tolist()}] does not meet the state box")
+    return lo, hi
+
+
 def box_meets(lo: np.ndarray, hi: np.ndarray, box: Sequence[np.ndarray]) -> np.ndarray:
     """Which closed boxes [lo, hi] (N, d) meet the closed box ``box``."""
     return np.all((lo <= box[1]) & (hi >= box[0]), axis=-1)

@@ -16,8 +16,8 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from certq._checks import (Progress, check_choice, check_gamma, check_horizon, check_instance,
-                           check_real, renamed)
+from certq._checks import (Progress, check_choice, check_count, check_gamma, check_horizon,
+                           check_instance, check_real, renamed)
 from certq.abstraction import METHODS, Abstraction, abstract
 from certq.certificate.apriori import eps_corrected, paper_bound
 from certq.certificate.guarantees import (Reach, gap_profile, half_widths, iterate_gap,
@@ -26,6 +26,7 @@ from certq.certificate.lipschitz import lipschitz_constants
 from certq.certificate.report import Certificate, plain
 from certq.certificate.statements import statements
 from certq.model import Model
+from certq.refinement import Refinement, Round, refine as refine_grid
 from certq.solution import Solution
 from certq.solvers import OBJECTIVES, SOUND_SOLVERS, learn, solve
 
@@ -62,7 +63,8 @@ def certify(model: Model, *, cells: object = None, widths: object = None, inputs
             enclosure: str | None = None, solver: str = "vi", horizon: int | None = None,
             L_A: float = 0.0, start: tuple | None = None, progress: ProgressFactory | None = None,
             method: str | None = None, eta: object = None, mu: object = None,
-            objective: str | None = None, **solver_options: object) -> Certificate:
+            objective: str | None = None, refine: int | None = None,
+            **solver_options: object) -> Certificate:
     """Abstract ``model``, solve (or learn) the two tables, and state every guarantee.
 
     Args:
@@ -86,6 +88,11 @@ def certify(model: Model, *, cells: object = None, widths: object = None, inputs
             reward and the reach certificate) or ``"safety"`` (the safety games of
             ``certq.solve``: the cells the ``"safe"`` controller keeps in the state box and out
             of the avoid boxes forever; needs ``solver="vi"`` and no ``horizon``).
+        refine: N, the most leaves: refine the grid adaptively (:mod:`certq.refinement`):
+            split the leaves the closed loop may visit from ``start`` (without one, the
+            winning set's boundary), largest gap first, until N leaves, each round rebuilding
+            only what its split changes; the certificate is of the last round. Needs
+            ``solver="vi"``, no horizon and an enclosure bounded per leaf (not "lipschitz").
         progress: a factory ``label -> callable(done, total)`` such as
             ``certq.ui.progress.ProgressBar``.
         method / eta / mu: the deprecated names of ``enclosure``, ``widths``, ``input_widths``.
@@ -100,13 +107,34 @@ def certify(model: Model, *, cells: object = None, widths: object = None, inputs
                                       start, objective)
     _check_solver_options(solver, solver_options)
     bar = progress if progress is not None else (lambda label: None)
+    if refine is not None:
+        _check_refine(refine, solver, horizon, enclosure)
     timings: dict[str, float] = {}
+    grid = (cells, widths, inputs, input_widths, input_values)
+    abst, sol, rounds = _tables_of(model, grid, refine, dict(
+        gamma=gamma, enclosure=enclosure, solver=solver, objective=objective, start=start),
+        solver_options, bar, timings)
+    return _assemble(abst, sol, gamma, horizon, L_A, start, timings, bar, rounds)
+
+
+def _tables_of(model: Model, grid: tuple, refine: int | None, run: dict, solver_options: dict,
+               bar: ProgressFactory, timings: dict[str, float]
+               ) -> tuple[Abstraction, Solution, list[Round] | None]:
+    """The abstraction and the tables, timed: abstracted and solved, or with ``refine`` grown
+    by the refinement loop (and its rounds)."""
+    if refine is not None:
+        with _timed(timings, "refine"):
+            grown = _refine(model, grid, dict(
+                leaves=refine, start=run["start"], gamma=run["gamma"],
+                enclosure=run["enclosure"], objective=run["objective"],
+                progress=bar("refine"), solve_options=solver_options))
+        return grown.abstraction, grown.solution, grown.rounds
     with _timed(timings, "abstract"):
-        abst = _abstract(model, cells, widths, inputs, input_widths, input_values, enclosure,
-                         bar("abstract"))
+        abst = _abstract(model, *grid, run["enclosure"], bar("abstract"))
     with _timed(timings, "solve"):
-        sol = _tables(abst, gamma, solver, bar, dict(solver_options, objective=objective))
-    return _assemble(abst, sol, gamma, horizon, L_A, start, timings, bar)
+        sol = _tables(abst, run["gamma"], run["solver"], bar,
+                      dict(solver_options, objective=run["objective"]))
+    return abst, sol, None
 
 
 def _check_arguments(model: object, gamma: object, solver: object, horizon: object,
@@ -177,6 +205,29 @@ def _abstract(model: Model, cells: object, widths: object, inputs: object,
                     input_values=input_values, enclosure=enclosure, progress=progress)
 
 
+def _check_refine(refine: object, solver: str, horizon: int | None, enclosure: str) -> None:
+    """What ``refine=`` asks of certify's other arguments, checked before any work."""
+    check_count(refine, "refine", 1)
+    if solver != "vi" or horizon is not None:
+        raise ValueError("refine= solves each round with certq.solve: it needs solver='vi' "
+                         "and no horizon")
+    if enclosure == "lipschitz":
+        raise ValueError("refine= needs an enclosure bounded per leaf; 'lipschitz' bounds its "
+                         "constants over the whole grid (use 'jacobian')")
+
+
+def _refine(model: Model, grid: tuple, options: dict) -> Refinement:
+    """certq.refinement.refine from certify's grid and inputs ``grid`` = (cells, widths,
+    inputs, input_widths, input_values), its defaults filled in."""
+    cells, widths, inputs, input_widths, input_values = grid
+    if cells is None and widths is None:
+        cells = default_cells(model.n)
+    if inputs is None and input_widths is None and input_values is None:
+        input_values = default_input_values(model)
+    return refine_grid(model, cells, widths=widths, inputs=inputs,
+                       input_widths=input_widths, input_values=input_values, **options)
+
+
 def _tables(abst: Abstraction, gamma: float, solver: str, bar: ProgressFactory,
             options: dict) -> Solution:
     """The two tables, solved (``"vi"``, for ``options["objective"]``) or learned
@@ -188,8 +239,8 @@ def _tables(abst: Abstraction, gamma: float, solver: str, bar: ProgressFactory,
 
 
 def _assemble(abst: Abstraction, sol: Solution, gamma: float, horizon: int | None, L_A: float,
-              start: tuple | None, timings: dict[str, float],
-              bar: ProgressFactory) -> Certificate:
+              start: tuple | None, timings: dict[str, float], bar: ProgressFactory,
+              rounds: list[Round] | None = None) -> Certificate:
     """Every guarantee of the tables, timed step by step, in one Certificate."""
     gap = posterior(abst, sol)
     with _timed(timings, "lipschitz", bar):
@@ -207,7 +258,7 @@ def _assemble(abst: Abstraction, sol: Solution, gamma: float, horizon: int | Non
     cert = Certificate(abstraction=abst, solution=sol, gamma=gamma, horizon=horizon,
                        epsilon=gap.epsilon, gap_map=gap.gap_map, lipschitz=plain(L),
                        reach_steps=goal.steps, winning_share=goal.winning_share, start=box,
-                       start_steps=goal.start_steps, timings=timings,
+                       start_steps=goal.start_steps, timings=timings, rounds=rounds,
                        gap_profile=gap_profile(abst, sol, gap, winning), **bounds)
     cert.conditions, cert.notes = statements(cert)
     return cert

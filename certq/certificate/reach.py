@@ -30,7 +30,7 @@ import numpy as np
 
 from certq._checks import check_instance
 from certq.abstraction import Abstraction, Partition
-from certq.abstraction.grid import box_meets
+from certq.abstraction.grid import box_meets, region_box
 from certq.solvers import policy_steps
 
 
@@ -51,14 +51,7 @@ def reach_steps(abst: Abstraction, policy: np.ndarray) -> np.ndarray:
 def region_cells(abst: Abstraction, lo: object, hi: object) -> np.ndarray:
     """Ids of the cells that meet the closed box [lo, hi] (it may be flat, e.g. v = 0)."""
     grid = abst.grid
-    lo = np.asarray(lo, float).reshape(-1)
-    hi = np.asarray(hi, float).reshape(-1)
-    if lo.shape != (grid.dim,) or hi.shape != (grid.dim,) or np.any(lo > hi) \
-            or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-        raise ValueError(f"a region is a box (lo, hi) of {grid.dim} finite numbers each, "
-                         f"with lo <= hi; got {lo.tolist()}, {hi.tolist()}")
-    if np.any(hi < grid.lo) or np.any(lo > grid.hi):
-        raise ValueError(f"the region [{lo.tolist()}, {hi.tolist()}] does not meet the state box")
+    lo, hi = region_box(lo, hi, grid.lo, grid.hi)
     if isinstance(grid, Partition):
         return np.flatnonzero(grid.cells_where((lo, hi), box_meets))
     ranges = []

@@ -20,6 +20,7 @@ certq.certificate.statements.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import numbers
@@ -34,6 +35,7 @@ from certq.abstraction import Abstraction, Grid, Partition
 from certq.certificate.guarantees import GapProfile, half_widths
 from certq.certificate.reach import region_steps
 from certq.model import Model
+from certq.refinement import Round
 from certq.solution import Solution, policy as refine, simulate
 
 
@@ -71,6 +73,7 @@ class Certificate:
     notes: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
     gap_profile: GapProfile | None = None  # epsilon's meaning: range, winning cells, quantiles
+    rounds: list[Round] | None = None  # certify(refine=...): each round of the refinement
 
     @property
     def model(self) -> Model:
@@ -113,13 +116,22 @@ class Certificate:
                  f"{a.n_transitions:,} transitions",
                  f"  tables: solver {s.solver!r}, {s.iterations} iterations, gamma = {self.gamma}"
                  + (f", horizon N = {self.horizon}" if self.horizon is not None else ""),
-                 "", "Guarantees"]
+                 *self._refinement_lines(), "", "Guarantees"]
         lines += [_bullet(c) for c in self.conditions]
         if self.notes:
             lines += ["", "Notes"] + [_bullet(n) for n in self.notes]
         t = ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items())
         lines += ["", f"Time: {t}"]
         return "\n".join(lines)
+
+    def _refinement_lines(self) -> list[str]:
+        """The refinement's rounds, one line each (none without refinement)."""
+        if not self.rounds:
+            return []
+        lines = [f"  refinement: {len(self.rounds)} rounds, each rebuilding what its split "
+                 f"changed"]
+        return lines + [f"    {r.line(i + 1)} ({r.seconds:.1f} s)"
+                        for i, r in enumerate(self.rounds)]
 
     def to_dict(self) -> dict:
         """Every number of the certificate as standard JSON types (per-cell maps are in save's
@@ -136,7 +148,9 @@ class Certificate:
                             "transitions": a.n_transitions, "digest": a.digest,
                             "eta": self.eta, "mu": self.mu,
                             "steps_per_transition": self.model.steps_per_transition,
-                            "integrator": self.model.integrator},
+                            "integrator": self.model.integrator,
+                            "refinement": None if self.rounds is None else
+                            [dataclasses.asdict(r) for r in self.rounds]},
             "solution": {"solver": s.solver, "iterations": s.iterations,
                          "residual_low": s.residual_low, "residual_high": s.residual_high,
                          "init": s.init},

@@ -17,9 +17,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from certq._checks import Progress, check_count, check_real
+from certq._checks import Progress, check_count, check_instance, check_real
 from certq.abstraction import Abstraction, Partition, abstract
-from certq.abstraction.grid import box_meets
+from certq.abstraction.grid import box_meets, region_box
 from certq.abstraction.leaves import split_abstraction
 from certq.model import Model
 from certq.refinement import rules
@@ -58,18 +58,23 @@ class Refinement:
 def refine(model: Model, cells: object, *, leaves: int, start: tuple | None = None,
            gamma: float = 0.99, target: float | None = None, rounds: int | None = None,
            enclosure: str = "jacobian", progress: Progress | None = None,
-           objective: str | None = None, **build: object) -> Refinement:
+           objective: str | None = None, solve_options: dict | None = None,
+           **build: object) -> Refinement:
     """Refine the grid of ``cells`` (certq.abstract's grid, with ``build``: its input
     options) until at most ``leaves`` leaves, ``rounds`` rounds or, with ``start``, a worst
     case from start of at most ``target`` steps.
 
     ``start`` is a box (lo, hi) whose certified worst case to improve (for ``objective``
     "reach"); without it, and for "safety", the rule refines the winning set's boundary.
-    ``progress(leaves, budget, note=line)`` is called after each round. The abstraction is built with ``enclosure`` (any of
-    ``certq.METHODS`` but the global "lipschitz") and solved by ``certq.solve``."""
-    budget = check_count(leaves, "refine", 1)
+    ``progress(leaves, budget, note=line)`` is called after each round. The abstraction is
+    built with ``enclosure`` (any of ``certq.METHODS`` but the global "lipschitz") and solved
+    by ``certq.solve`` (with ``solve_options``)."""
+    check_instance(model, Model, "model")
+    budget = check_count(leaves, "leaves", 1)
     rounds = None if rounds is None else check_count(rounds, "rounds", 1)
     target = None if target is None else check_real(target, "target", least=0)
+    if start is not None:
+        start = region_box(*start, *model.state_bounds)
     if enclosure == "lipschitz":
         raise ValueError("refinement needs an enclosure bounded per leaf; 'lipschitz' bounds "
                          "its constants over the whole grid")
@@ -82,7 +87,7 @@ def refine(model: Model, cells: object, *, leaves: int, start: tuple | None = No
     del grid_abst
     history: list[Round] = []
     while True:
-        sol = solve(abst, gamma, objective=objective)
+        sol = solve(abst, gamma, objective=objective, **(solve_options or {}))
         chosen, axes, round_ = _round(abst, sol, start, budget, t0)
         done = (not chosen.size or (rounds is not None and len(history) + 1 >= rounds)
                 or (target is not None and round_.start_steps is not None
@@ -105,8 +110,7 @@ def _round(abst: Abstraction, sol: Solution, start: tuple | None, budget: int,
     winning = sol.winning
     start_steps = None
     if start is not None and sol.objective == "reach":
-        first = np.flatnonzero(part.cells_where(tuple(np.asarray(v, float) for v in start),
-                                                box_meets))
+        first = np.flatnonzero(part.cells_where(start, box_meets))
         steps = policy_steps(abst, policy)[first]
         start_steps = float(np.inf) if np.any(steps < 0) else \
             float(steps.max(initial=0) * abst.model.steps_per_transition)

@@ -6,8 +6,8 @@ The rule, in order:
    controller may visit from it in the abstraction (its tube: the start leaves and, step by
    step, every successor of their chosen pair), since the worst case from ``start`` is the
    longest path through them. Without one: the boundary of the winning set, the live leaves
-   not won that have a pair with a won successor (or the goal beyond the box), since those are
-   the leaves a finer abstraction may win.
+   not won that have a pair with a won successor (or the goal beyond the box) or that lie
+   partly in the goal, since those are the leaves a finer abstraction may win.
 2. **Largest gap first.** Those leaves are ranked by ``q_high - q_low`` at the controller's
    input, largest first (ties by id), and as many are taken as the leaf budget allows.
 3. **Along the coarsest axis.** A leaf is split along the axis it has been split least often
@@ -57,7 +57,9 @@ def tube(abst: Abstraction, policy: np.ndarray, start: np.ndarray) -> np.ndarray
 
 
 def boundary(abst: Abstraction, winning: np.ndarray) -> np.ndarray:
-    """The live leaves not won with some pair whose successors hold a won leaf or GOAL."""
+    """The live leaves not won with some pair whose successors hold a won leaf or GOAL, and
+    the live leaves partly in the goal (the goal's own boundary, where a finer partition makes
+    leaves inside it)."""
     losing = np.flatnonzero(~winning & ~abst.terminal)
     k = abst.n_inputs
     pairs = (losing[:, None] * k + np.arange(k)).reshape(-1)
@@ -66,7 +68,8 @@ def boundary(abst: Abstraction, winning: np.ndarray) -> np.ndarray:
     succ = abst.indices[concat_ranges(lo, n)].astype(np.int64)
     good = np.append(winning, [False, True])[succ]  # OUTSIDE never, GOAL always
     owner = np.repeat(np.arange(pairs.size) // k, n)
-    return np.unique(losing[owner[good]])
+    partly = np.flatnonzero(abst.goal_meets & ~abst.terminal & ~winning)
+    return np.union1d(losing[owner[good]], partly)
 
 
 def split_axes(partition: Partition, leaves: np.ndarray) -> np.ndarray:
@@ -112,15 +115,17 @@ def balanced(abst: Abstraction, leaves: np.ndarray, axes: np.ndarray,
 def pick(abst: Abstraction, candidates: np.ndarray, gap: np.ndarray,
          room: int) -> tuple[np.ndarray, np.ndarray]:
     """The leaves to split this round and their axes: the candidates of largest gap first,
-    balanced along the flow, as many as keep the leaves within ``room`` more (each split adds
-    one leaf). None when not even one candidate fits."""
+    balanced along the flow, at most ``room`` (each split adds one leaf). Fewer candidates are
+    taken while their balance overflows the room; where even one overflows it, its balance is
+    cut to the room, the passes nearest the candidate kept."""
     candidates = candidates[np.argsort(-gap[candidates], kind="stable")]
     candidates = candidates[abst.grid.can_split(candidates, split_axes(abst.grid, candidates))]
     take = min(candidates.size, room)
-    while take > 0:
+    if take <= 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    while True:
         chosen = candidates[:take]
         leaves, axes = balanced(abst, chosen, split_axes(abst.grid, chosen))
-        if leaves.size <= room:
-            return leaves, axes
-        take = min(take - 1, take * room // leaves.size)
-    return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        if leaves.size <= room or take == 1:
+            return leaves[:room], axes[:room]
+        take = max(1, min(take - 1, take * room // leaves.size))

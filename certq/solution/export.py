@@ -4,7 +4,9 @@ The function reproduces ``Controller.__call__`` exactly: the cell of a state is 
 CasADi's ``low`` on the same float edges as ``Grid.cell_of`` (the interval ``[e_k, e_{k+1})``,
 the last one closed), the input of the cell is read from the policy table by a linear
 interpolant evaluated at integer knots (which returns the stored value exactly), and states
-outside the box give NaN.
+outside the box give NaN. Over a partition, the base cell found so is the root of its split
+tree, walked down as ``Partition.cell_of`` walks it: one comparison with the stored middle
+edge per split, ``Partition.depth`` of them at most.
 
 A task's controller (:class:`certq.solution.TaskController`) has memory, the automaton's
 state: its function is ``(x, q) -> (u, q_next)``, ``q`` the automaton state before reading
@@ -26,6 +28,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from certq.abstraction import Partition
+
 
 def controller_function(controller, name: str = "certq_controller") -> ca.Function:
     """A casadi.Function equal to the refined controller: x (n,) -> u (m,), or for a task's
@@ -43,7 +47,24 @@ def controller_function(controller, name: str = "certq_controller") -> ca.Functi
     return ca.Function(name, [x], [ca.vertcat(*outputs)], ["x"], ["u"])
 
 
-def _cell(grid, x: ca.MX) -> tuple[ca.MX, ca.MX]:
+def _cell(cells, x: ca.MX) -> tuple[ca.MX, ca.MX]:
+    """The id of x's cell as ``cell_of`` finds it (a grid's flat id, or a partition's leaf),
+    and whether x is in the box."""
+    if not isinstance(cells, Partition):
+        return _grid_cell(cells, x)
+    node, inside = _grid_cell(cells.base, x)  # the root of the base cell's split tree
+    axis = cells.axis.astype(float)
+    child = np.maximum(cells.child, 0).astype(float)
+    middle = np.nan_to_num(cells.middle)  # read at internal nodes only; NaN would spread
+    for depth in range(cells.depth):
+        k = _lookup(f"certq_axis{depth}", axis, node)
+        coordinate = sum((k == j) * x[j] for j in range(cells.dim))
+        upper = coordinate >= _lookup(f"certq_middle{depth}", middle, node)
+        node = ca.if_else(k >= 0, _lookup(f"certq_child{depth}", child, node) + upper, node)
+    return _lookup("certq_leaf", cells.leaf_id.astype(float), node), inside
+
+
+def _grid_cell(grid, x: ca.MX) -> tuple[ca.MX, ca.MX]:
     """The flat id of x's cell as Grid.cell_of finds it, and whether x is in the box."""
     flat, inside, stride = ca.MX(0), ca.MX(1), 1
     for k in reversed(range(grid.dim)):

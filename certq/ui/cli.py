@@ -29,7 +29,7 @@ from certq.ui.checks import (UserError, check_option_types, check_start, out_fil
 from certq.ui.folder import ABSTRACTION_FILE, RUN_FILE, read_run, reload, save_abstraction
 from certq.ui.outcome import certified_steps, outcome
 from certq.ui.phases import Phases
-from certq.ui.spec import (asked, describe_defaults, grid_args, quick_grid, resolved,
+from certq.ui.spec import (asked, describe_defaults, grid_args, quick_grid, resolved, start_box,
                            with_defaults)
 
 __all__ = ["RUN_FILE", "UserError", "build_parser", "main"]
@@ -71,7 +71,8 @@ def cmd_certify(args: argparse.Namespace) -> int:
         phases = _phases(args.quiet)
         cert = certify(model, gamma=spec["gamma"], enclosure=spec["method"],
                        solver=spec["solver"], horizon=spec["horizon"], progress=phases,
-                       objective=spec["objective"], **grid_args(spec))
+                       objective=spec["objective"], refine=spec.get("refine"),
+                       start=start_box(spec, model), **grid_args(spec))
         with _phase(phases, "figures"):
             cert.save(out)
         with _phase(phases, "save abstraction"):
@@ -93,8 +94,15 @@ def _reload(folder: Path, spec: dict, model, phases: Phases | None):
     """The abstraction and tables of a certificate folder: the saved abstraction, or a rebuild
     from run.json for a folder an older certq wrote."""
     from certq.abstraction import abstract
+    from certq.refinement import refine
 
     def rebuild(model, spec):
+        if spec.get("refine"):
+            return refine(model, spec["cells"], leaves=spec["refine"], gamma=spec["gamma"],
+                          start=start_box(spec, model), enclosure=spec["method"],
+                          objective=spec["objective"],
+                          **{k: v for k, v in grid_args(spec).items() if k != "cells"}
+                          ).abstraction
         return abstract(model, enclosure=spec["method"], **grid_args(spec))
 
     saved = (folder / ABSTRACTION_FILE).is_file()
@@ -209,6 +217,14 @@ def _certify_parser(sub) -> None:
                    help="reach: the tables of the model's reward and the goal (the default when "
                         "the model has a goal); safety: the cells kept in the state box and out "
                         "of the avoid boxes forever (the model's default may say safety)")
+    c.add_argument("--refine", type=int, metavar="N",
+                   help="refine the grid adaptively up to N leaf cells, where the guarantee "
+                        "needs it: the closed loop's paths from --start, or else the winning "
+                        "set's boundary (one progress line per round)")
+    c.add_argument("--start", metavar="LO;HI",
+                   help="a box of start states whose certified steps are reported (and which "
+                        "--refine improves): two points split by ';', coordinates by ',': "
+                        "--start=-0.6,0;-0.4,0")
     c.add_argument("--quick", action="store_true",
                    help="half the cells per dimension of the grid the run would use: a first "
                         "look in a fraction of the time, certifying less")

@@ -21,7 +21,7 @@ from typing import Callable
 
 import numpy as np
 
-from certq.abstraction import Abstraction, Grid, InputSet
+from certq.abstraction import Abstraction, Grid, InputSet, Partition
 from certq.model import Model
 from certq.solution import Solution
 from certq.ui.checks import UserError
@@ -52,8 +52,10 @@ def save_abstraction(abst: Abstraction, path: Path) -> Path:
     meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "model": abst.model.name,
             "fingerprint": model_fingerprint(abst.model), "digest": abst.digest,
             "method": abst.method, "lipschitz": abst.lipschitz, "info": abst.info,
-            "cells": list(abst.grid.shape)}
+            "cells": abst.grid.layout()}
     arrays = {name: getattr(abst, name) for name in _ARRAYS}
+    if isinstance(abst.grid, Partition):  # the split tree; the base grid is meta's
+        arrays.update({f"partition_{k}": v for k, v in abst.grid.arrays().items()})
     arrays["masks"] = np.packbits(np.stack([getattr(abst, m) for m in _MASKS]), axis=1)
     arrays["meta"] = np.array(json.dumps(meta, default=_json_value))
     with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as z:
@@ -87,7 +89,7 @@ def load_abstraction(path: Path, model: Model, spec: dict) -> Abstraction:
     if meta["fingerprint"] != model_fingerprint(model):
         raise UserError(f"{path} was built for another version of the model {model.name!r} "
                         f"(its file or options changed since certify); certify it again")
-    grid = Grid(*model.state_bounds, meta["cells"])
+    grid = _cells(model, meta["cells"], arrays, path)
     inputs = InputSet(*model.input_bounds, counts=spec["inputs"], values=spec["input_values"])
     masks = np.unpackbits(arrays["masks"], axis=1, count=grid.size).astype(bool)
     lipschitz = None if meta["lipschitz"] is None else tuple(meta["lipschitz"])
@@ -98,6 +100,22 @@ def load_abstraction(path: Path, model: Model, spec: dict) -> Abstraction:
         raise UserError(f"{path} is damaged: its arrays do not hash to the digest it records; "
                         f"delete it to rebuild the abstraction from {RUN_FILE}")
     return abst
+
+
+def _cells(model: Model, layout: object, arrays: dict, path: Path) -> Grid | Partition:
+    """The grid of a saved layout (its cells per dimension), or the partition of its base grid
+    and saved split tree."""
+    if not isinstance(layout, dict):
+        return Grid(*model.state_bounds, layout)
+    base = Grid(*model.state_bounds, layout["base"])
+    tree = {k: arrays.pop(f"partition_{k}", None) for k in ("axis", "levels", "index", "child")}
+    try:
+        if any(v is None for v in tree.values()):
+            raise ValueError("its split tree is missing")
+        return Partition.from_arrays(base, tree)
+    except ValueError as err:
+        raise UserError(f"{path} is damaged: {err}; delete it to rebuild the abstraction from "
+                        f"{RUN_FILE}") from None
 
 
 def read_run(folder: Path) -> dict:

@@ -3,7 +3,8 @@
 ``certq.abstract(model, ..., progress=ProgressBar("abstract"))`` and ``certq.learn(...,
 progress=ProgressBar("learn"))`` call it as ``bar(done, total)``; ``certq.solve`` adds the
 residual and the tolerance it iterates to (``bar(done, total, residual=r, tol=t)``), which the
-bar shows with the time left at the rate the residual fell so far. It draws only on a terminal
+bar shows with the time left at the rate the residual fell so far; ``note=`` (the refinement
+rounds of ``certq.certify(refine=...)``) writes a line of its own. It draws only on a terminal
 (piped or logged output stays clean) unless ``force=True``; ``quiet=True`` silences it always.
 """
 
@@ -33,8 +34,12 @@ class ProgressBar:
         self._first: tuple[float, float] | None = None  # (time, residual) of the first call
 
     def __call__(self, done: int, total: int, *, residual: float | None = None,
-                 tol: float | None = None) -> None:
+                 tol: float | None = None, note: str | None = None) -> None:
         if not self.enabled:
+            return
+        if note is not None:  # a line of its own, e.g. one per refinement round
+            self.stream.write(f"\r{self.label + ': ' if self.label else ''}{note:<60}\n")
+            self.stream.flush()
             return
         now = time.monotonic()
         if residual is not None and self._first is None:

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Sequence
 
 from certq._checks import check_choice
-from certq.abstraction import METHODS
+from certq.abstraction import METHODS, Partition
 from certq.certificate import DEFAULT_CELLS
 from certq.model import ModelSource
 from certq.ui.checks import UserError
@@ -77,7 +77,8 @@ def asked(args: argparse.Namespace) -> dict:
     flags = {"cells": args.cells, "eta": args.eta, "inputs": args.inputs, "mu": args.mu,
              "input_values": parse_values(args.input_values) if args.input_values else None,
              "gamma": args.gamma, "method": args.method, "solver": args.solver,
-             "horizon": args.horizon, "objective": args.objective}
+             "horizon": args.horizon, "objective": args.objective, "refine": args.refine,
+             "start": parse_values(args.start) if args.start else None}
     spec = {"model": args.model if args.model is not None else conf.get("model"),
             "options": {**conf.get("options", {}), **parse_options(args.set)},
             **{key: flag if flag is not None else conf.get(key) for key, flag in flags.items()}}
@@ -140,6 +141,18 @@ def describe_defaults(defaults: dict) -> str:
     return ", ".join(words)
 
 
+def start_box(spec: dict, model) -> tuple[list[float], list[float]] | None:
+    """The run's start box (lo, hi), or None; a UserError unless it is two points of the
+    model's dimension."""
+    start = spec.get("start")
+    if start is None:
+        return None
+    if len(start) != 2 or any(len(p) != model.n for p in start):
+        raise UserError(f"--start needs two points (lo;hi) of {model.n} coordinates each for "
+                        f"{model.name!r}, got {start}")
+    return start[0], start[1]
+
+
 def grid_args(spec: dict) -> dict:
     """The grid and input keywords of ``abstract`` and ``certify`` a run spec gives."""
     return {word: spec[key] for key, word in GRID_KEYWORDS.items() if spec.get(key) is not None}
@@ -149,7 +162,8 @@ def resolved(spec: dict, cert) -> dict:
     """The run with the grid and inputs certify actually used (its defaults filled in), and the
     solver that ran (``Solution.solver``) beside the one asked for."""
     abst, inputs = cert.abstraction, cert.abstraction.inputs
-    return {**spec, "cells": list(abst.grid.shape), "eta": None, "mu": None,
+    cells = abst.grid.base if isinstance(abst.grid, Partition) else abst.grid
+    return {**spec, "cells": list(cells.shape), "eta": None, "mu": None,
             "inputs": None if inputs.is_finite_set else list(inputs.grid.shape),
             "input_values": inputs.centres.tolist() if inputs.is_finite_set else None,
             "solver": cert.solution.solver, "solver_asked": spec["solver"],

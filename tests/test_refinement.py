@@ -1,0 +1,251 @@
+"""certq.refinement and what a partition brings to the rest of the pipeline: the rule's parts
+against brute force, the loop's budget and stops, certify(refine=...) end to end, the figures'
+image of unequal leaves, shares by volume, the a-priori spread over leaves, saved split trees
+and the exported controller's tree walk."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import certq
+from certq.abstraction import Grid, InputSet, Partition, abstract_leaves
+from certq.abstraction.grid import box_meets
+from certq.certificate.apriori import successor_spread
+from certq.certificate.raster import image_grid, plane, slice_ids
+from certq.refinement import rules
+from certq.solution.export import controller_function
+
+THREE = [[-1.0], [0.0], [1.0]]
+START = ([-0.6, 0.0], [-0.4, 0.0])
+
+
+def _random_partition(model: certq.Model, seed: int, base=(13, 11), rounds: int = 5):
+    rng = np.random.default_rng(seed)
+    part = Partition.uniform(Grid(*model.state_bounds, list(base)))
+    for _ in range(rounds):
+        chosen = rng.choice(part.size, part.size // 3, replace=False)
+        part = part.split(chosen, rng.integers(0, model.n, chosen.size))
+    return part
+
+
+@pytest.fixture(scope="module")
+def car() -> certq.Model:
+    return certq.load_model("mountain_car_gym")
+
+
+@pytest.fixture(scope="module")
+def refined(car):
+    abst = abstract_leaves(car, _random_partition(car, 0),
+                           InputSet(*car.input_bounds, values=THREE))
+    return abst, certq.solve(abst, 0.99)
+
+
+# ------------------------------------------------------------------------------ the rule
+def _successor_sets(abst, pairs):
+    return [set(abst.indices[abst.indptr[p]:abst.indptr[p + 1]].tolist()) - {abst.n_cells,
+                                                                              abst.n_cells + 1}
+            for p in pairs]
+
+
+def test_tube_is_the_closure_of_the_start_under_the_policy(refined):
+    abst, sol = refined
+    policy = np.argmax(sol.q_low, axis=1)
+    start = np.array([3, 40, 41])
+    seen, todo = set(start.tolist()), list(start.tolist())
+    while todo:
+        s = todo.pop()
+        for t in _successor_sets(abst, [s * abst.n_inputs + policy[s]])[0] - seen:
+            seen.add(t)
+            todo.append(t)
+    assert rules.tube(abst, policy, start).tolist() == sorted(seen)
+
+
+def test_boundary_is_the_losing_leaves_next_to_winning_ones(refined):
+    abst, _ = refined
+    rng = np.random.default_rng(1)
+    winning = rng.random(abst.n_cells) < 0.4
+    want = set()
+    for s in range(abst.n_cells):
+        if winning[s] or abst.terminal[s]:
+            continue
+        pairs = range(s * abst.n_inputs, (s + 1) * abst.n_inputs)
+        full = [set(abst.indices[abst.indptr[p]:abst.indptr[p + 1]].tolist()) for p in pairs]
+        if abst.goal_meets[s] or any(abst.n_cells + 1 in f or any(winning[t] for t in f
+                                                                 if t < abst.n_cells)
+                                     for f in full):
+            want.add(s)
+    assert rules.boundary(abst, winning).tolist() == sorted(want)
+
+
+def test_balance_leaves_no_successor_coarser_than_a_split_leaf_after_enough_passes(refined):
+    abst, _ = refined
+    part = abst.grid
+    chosen = np.array([5, 17, 60])
+    leaves, axes = rules.balanced(abst, chosen, rules.split_axes(part, chosen), passes=200)
+    assert np.unique(leaves).size == leaves.size and set(chosen) <= set(leaves.tolist())
+    after = part.levels[part.leaf_nodes].astype(int)
+    after[leaves, axes] += 1
+    k = abst.n_inputs
+    pairs = (leaves[:, None] * k + np.arange(k)).reshape(-1)
+    split = set(leaves.tolist())  # a leaf is split once a round, so these may still lag
+    for p, succ in zip(pairs, _successor_sets(abst, pairs)):
+        for t in succ - split:
+            if not abst.terminal[t]:
+                assert np.all(after[t] >= after[p // k]), (p // k, t)
+
+
+def test_pick_keeps_within_the_room_and_prefers_the_largest_gap(refined):
+    abst, _ = refined
+    candidates = np.arange(abst.n_cells)[~abst.terminal]
+    gap = np.zeros(abst.n_cells)
+    gap[candidates[-1]] = 5.0
+    leaves, axes = rules.pick(abst, candidates, gap, 40)
+    assert 0 < leaves.size <= 40 and leaves[0] == candidates[-1]
+    assert rules.pick(abst, candidates, gap, 0)[0].size == 0
+
+
+# ------------------------------------------------------------------------------ the loop
+def test_refine_keeps_the_budget_and_improves_the_start(car):
+    rounds = []
+    out = certq.refine(car, [60, 60], leaves=12_000, start=START, input_values=THREE,
+                       progress=lambda done, total, note: rounds.append((done, total, note)))
+    assert out.abstraction.n_cells <= 12_000 and len(out.rounds) == len(rounds) >= 2
+    assert [r[0] for r in rounds] == [r.leaves for r in out.rounds]
+    assert rounds[0][2].startswith("round 1: 3,600 leaves") and "from start" in rounds[0][2]
+    assert out.rounds[-1].split == 0 and all(r.split > 0 for r in out.rounds[:-1])
+    shares = [r.winning_share for r in out.rounds]
+    assert shares[-1] > shares[0]
+    fresh = abstract_leaves(car, out.abstraction.grid, out.abstraction.inputs)
+    assert np.array_equal(fresh.indices, out.abstraction.indices)
+
+
+def test_refine_stops_at_the_target_and_the_rounds(car):
+    out = certq.refine(car, [60, 60], leaves=10**6, start=START, input_values=THREE,
+                       rounds=2)
+    assert len(out.rounds) == 2
+    out = certq.refine(car, [60, 60], leaves=10**6, start=START, input_values=THREE,
+                       target=10**6)  # met as soon as the whole start region is certified
+    steps = [r.start_steps for r in out.rounds]
+    assert np.isfinite(steps[-1]) and not np.isfinite(steps[:-1]).any()
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(leaves=100), "fewer than the 3,600 cells"),
+    (dict(leaves=0), "leaves must be an integer >= 1"),
+    (dict(leaves=10**4, start=([0.0], [1.0])), "a region is a box"),
+    (dict(leaves=10**4, start=([2.0, 0.0], [3.0, 0.0])), "does not meet the state box"),
+    (dict(leaves=10**4, enclosure="lipschitz"), "bounded per leaf"),
+    (dict(leaves=10**4, rounds=0), "rounds must be"),
+])
+def test_refine_refuses_bad_arguments(car, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        certq.refine(car, [60, 60], input_values=THREE, **kwargs)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(refine=10**4, solver="q-learning"), "solver='vi'"),
+    (dict(refine=10**4, horizon=3), "no horizon"),
+    (dict(refine=10**4, enclosure="lipschitz"), "bounded per leaf"),
+    (dict(refine=-1), "refine must be"),
+])
+def test_certify_refuses_refine_with_what_it_cannot_do(car, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        certq.certify(car, cells=[20, 20], **kwargs)
+
+
+def test_certify_refine_end_to_end(car, tmp_path):
+    cert = certq.certify(car, cells=[60, 60], refine=9_000, start=START)
+    abst = cert.abstraction
+    assert isinstance(abst.grid, Partition) and abst.n_cells <= 9_000
+    text = cert.summary()
+    assert "leaves over 60 x 60" in text and "refinement:" in text and "round 1:" in text
+    assert cert.winning_share == pytest.approx(abst.grid.share(np.isfinite(cert.reach_steps)))
+    data = json.loads(json.dumps(cert.to_dict()))
+    assert data["abstraction"]["cells"] == {"base": [60, 60], "leaves": abst.n_cells}
+    assert len(data["abstraction"]["refinement"]) == len(cert.rounds)
+    written = {p.name for p in cert.save(tmp_path)}
+    assert {"leaves.png", "reach.png", "gap.png", "trajectories.png"} <= written
+    # The certified worst case from start holds for the true map from the start states.
+    X = np.stack([np.linspace(-0.6, -0.4, 201), np.zeros(201)], axis=1)
+    steps = cert.reach_steps[abst.cell_of(X)]
+    runs = certq.simulate(car, cert.solution.controller("low"), X, steps=400)
+    finite = np.isfinite(steps)
+    assert np.all(runs.steps_to_goal[finite] <= steps[finite])
+
+
+# --------------------------------------------------------------------- the partition's uses
+def test_share_is_by_volume(car):
+    part = _random_partition(car, 2)
+    lo, hi = part.bounds(np.arange(part.size))
+    volume = np.prod(hi - lo, axis=1) / np.prod(car.state_bounds[1] - car.state_bounds[0])
+    mask = np.random.default_rng(0).random(part.size) < 0.5
+    assert part.share(mask) == pytest.approx(volume[mask].sum(), rel=1e-9)
+    assert part.share(np.ones(part.size, bool)) == 1.0
+
+
+def test_the_image_shows_the_leaf_of_every_pixel_centre(car):
+    part = _random_partition(car, 3, rounds=3)
+    pixels = image_grid(part)
+    ids, others = slice_ids(part)
+    assert ids.shape == (pixels.shape[1], pixels.shape[0]) and others.size == 0
+    xs, ys = np.meshgrid(pixels.centres[0], pixels.centres[1])
+    lo, hi = part.bounds(ids.reshape(-1))
+    P = np.stack([xs.reshape(-1), ys.reshape(-1)], axis=1)
+    assert np.all((lo <= P) & (P <= hi))
+    mask = np.random.default_rng(4).random(part.size) < 0.3
+    shown = plane(part, mask)
+    assert np.array_equal(shown, mask[ids])  # every leaf is wider than a pixel here
+
+
+def test_successor_spread_over_leaves_bounds_the_distances(refined):
+    abst, _ = refined
+    spread = successor_spread(abst)
+    part = abst.grid
+    for p in range(0, abst.n_pairs, 7):
+        succ = sorted(_successor_sets(abst, [p])[0])
+        if not succ:
+            continue
+        lo, hi = part.bounds(np.array(succ))
+        width = np.max(hi.max(axis=0) - lo.min(axis=0))
+        assert spread.to_any[p] >= width and spread.between[p] >= width
+        assert spread.single[p] == (len(succ) == 1)
+
+
+def test_split_trees_round_trip_and_damaged_ones_are_refused(car):
+    part = _random_partition(car, 5)
+    again = Partition.from_arrays(part.base, part.arrays())
+    assert all(np.array_equal(a, b) for a, b in zip(part.identity(), again.identity()))
+    for key, change in [("levels", lambda a: a + 1), ("index", lambda a: a[::-1]),
+                        ("child", lambda a: np.where(a >= 0, a + 2, a)),
+                        ("axis", lambda a: a[:-1])]:
+        broken = dict(part.arrays())
+        broken[key] = change(broken[key].copy())
+        with pytest.raises(ValueError, match="not a split tree"):
+            Partition.from_arrays(part.base, broken)
+
+
+def test_exported_function_walks_the_tree_as_cell_of(refined, car):
+    abst, sol = refined
+    controller = sol.controller("low")
+    fn = controller_function(controller)
+    lo, hi = abst.grid.bounds(np.arange(abst.n_cells))
+    mid = (lo + hi) / 2
+    X = np.concatenate([lo, hi, mid, np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf),
+                        np.stack([lo[:, 0], mid[:, 1]], 1), np.stack([mid[:, 0], hi[:, 1]], 1)])
+    U = np.array(fn(X.T)).T
+    want = controller(X)
+    assert np.array_equal(np.isnan(U), np.isnan(want))
+    assert np.array_equal(U[~np.isnan(U)], want[~np.isnan(want)])
+    assert np.isnan(U).any()  # states one ulp outside the box
+
+
+def test_start_region_over_leaves_meets_as_on_a_grid(car):
+    part = _random_partition(car, 6)
+    abst = abstract_leaves(car, part, InputSet(*car.input_bounds, values=THREE))
+    cells = certq.certificate.reach.region_cells(abst, *START)
+    lo, hi = part.bounds(np.arange(part.size))
+    want = np.flatnonzero(box_meets(lo, hi, (np.array(START[0]), np.array(START[1]))))
+    assert cells.tolist() == want.tolist()
