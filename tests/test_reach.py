@@ -142,13 +142,26 @@ def test_start_set_is_certified(solved) -> None:
     assert runs.reached_goal.all() and runs.steps_to_goal.max() <= steps
 
 
-def test_region_cells_meet_flat_boxes() -> None:
+def test_region_cells_are_the_cells_holding_its_points() -> None:
     abst = certq.abstract(certq.load_model("mountain_car_gym"), (10, 10),
                           input_values=[-1, 0, 1])
     ids = region_cells(abst, *START)
     idx = np.array(np.unravel_index(ids, (10, 10)))
-    assert set(idx[1]) == {4, 5}  # v = 0 is the edge between velocity rows 4 and 5
-    assert set(idx[0]) == {3, 4}  # [-0.6, -0.4] meets [-0.66, -0.48] and [-0.48, -0.3]
+    assert set(idx[1]) == {5}  # v = 0 is the lower edge of velocity row 5, which holds it
+    assert set(idx[0]) == {3, 4}  # [-0.6, -0.4] meets [-0.66, -0.48) and [-0.48, -0.3)
+    rng = np.random.default_rng(0)
+    for lo, hi in [START, ([-0.66, -0.014], [-0.48, 0.014]), ([-1.2, -0.07], [0.6, 0.07]),
+                   ([0.6, 0.07], [0.6, 0.07])]:
+        lo, hi = np.array(lo), np.array(hi)
+        X = np.concatenate([lo + rng.random((4000, 2)) * (hi - lo), [lo, hi],
+                            [[lo[0], hi[1]], [hi[0], lo[1]]]])
+        held = set(abst.cell_of(X).tolist())
+        cells = set(region_cells(abst, lo, hi).tolist())
+        assert held <= cells  # every state's cell is among them
+        # Brute force: the half-open cell [c_lo, c_hi) (closed at the box's top) meets it.
+        c_lo, c_hi = abst.cell_bounds(np.arange(abst.n_cells))
+        meets = (c_lo <= hi) & ((lo < c_hi) | (c_hi == abst.grid.hi))
+        assert cells == set(np.flatnonzero(meets.all(axis=1)).tolist())
     with pytest.raises(ValueError, match="does not meet"):
         region_cells(abst, [1.0, 0.0], [2.0, 0.0])
     with pytest.raises(ValueError, match="lo <= hi"):

@@ -12,7 +12,6 @@ import pytest
 
 import certq
 from certq.abstraction import Grid, InputSet, Partition, abstract_leaves
-from certq.abstraction.grid import box_meets
 from certq.certificate.apriori import successor_spread
 from certq.certificate.raster import image_grid, plane, slice_ids
 from certq.refinement import rules
@@ -242,10 +241,12 @@ def test_exported_function_walks_the_tree_as_cell_of(refined, car):
     assert np.isnan(U).any()  # states one ulp outside the box
 
 
-def test_start_region_over_leaves_meets_as_on_a_grid(car):
+def test_start_region_over_leaves_is_the_leaves_holding_its_points(car):
     part = _random_partition(car, 6)
     abst = abstract_leaves(car, part, InputSet(*car.input_bounds, values=THREE))
-    cells = certq.certificate.reach.region_cells(abst, *START)
     lo, hi = part.bounds(np.arange(part.size))
-    want = np.flatnonzero(box_meets(lo, hi, (np.array(START[0]), np.array(START[1]))))
-    assert cells.tolist() == want.tolist()
+    for box in (START, ([-1.2, -0.07], [0.6, 0.07]), ([0.6, 0.0], [0.6, 0.07])):
+        b_lo, b_hi = np.array(box[0]), np.array(box[1])
+        cells = certq.certificate.reach.region_cells(abst, b_lo, b_hi)
+        meets = (lo <= b_hi) & ((b_lo < hi) | (hi == part.hi))  # half-open leaves
+        assert cells.tolist() == np.flatnonzero(meets.all(axis=1)).tolist()

@@ -183,6 +183,15 @@ class Grid:
             out &= test(lo, hi, (box[0][k:k + 1], box[1][k:k + 1])).reshape(shape)
         return out.reshape(-1)
 
+    def cells_holding(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Ids of the cells that hold a point of the closed box [lo, hi] (meeting the state
+        box) under the half-open rule: the cells ``cell_of`` returns for its points, sorted."""
+        lo, hi = np.maximum(lo, self.lo), np.minimum(hi, self.hi)
+        ranges = [np.arange(f, l + 1) for f, l in
+                  (self.index_range(lo[k], hi[k], k) for k in range(self.dim))]
+        mesh = np.meshgrid(*ranges, indexing="ij")
+        return np.ravel_multi_index(tuple(m.reshape(-1) for m in mesh), self.shape)
+
     def index_range(self, blo: np.ndarray, bhi: np.ndarray,
                     k: int) -> tuple[np.ndarray, np.ndarray]:
         """First and last partition cell along axis k meeting [blo, bhi] (already in the box)."""

@@ -224,6 +224,12 @@ class Partition:
         out[inside] = self.leaf_id[at]
         return out
 
+    def cells_holding(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Ids of the leaves that hold a point of the closed box [lo, hi] under the half-open
+        rule (the leaves ``cell_of`` returns for its points), sorted, as
+        :meth:`Grid.cells_holding`."""
+        return self.meeting(np.asarray(lo, float)[None], np.asarray(hi, float)[None])[1]
+
     def meeting(self, blo: np.ndarray, bhi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The leaves that hold a point of each closed box [blo[j], bhi[j]] (M, dim), as a CSR
         (indptr (M + 1,), leaf ids in increasing order per box); none for a box that misses the

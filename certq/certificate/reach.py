@@ -29,8 +29,8 @@ from __future__ import annotations
 import numpy as np
 
 from certq._checks import check_instance
-from certq.abstraction import Abstraction, Partition
-from certq.abstraction.grid import box_meets, region_box
+from certq.abstraction import Abstraction
+from certq.abstraction.grid import region_box
 from certq.solvers import policy_steps
 
 
@@ -49,24 +49,15 @@ def reach_steps(abst: Abstraction, policy: np.ndarray) -> np.ndarray:
 
 
 def region_cells(abst: Abstraction, lo: object, hi: object) -> np.ndarray:
-    """Ids of the cells that meet the closed box [lo, hi] (it may be flat, e.g. v = 0)."""
-    grid = abst.grid
-    lo, hi = region_box(lo, hi, grid.lo, grid.hi)
-    if isinstance(grid, Partition):
-        return np.flatnonzero(grid.cells_where((lo, hi), box_meets))
-    ranges = []
-    for k in range(grid.dim):
-        first, last = grid.index_range(np.maximum(lo[k], grid.lo[k]),
-                                       np.minimum(hi[k], grid.hi[k]), k)
-        e = grid.edges[k]
-        # A box starting exactly on an edge also meets the closed cell below it.
-        if first > 0 and e[first] == max(lo[k], grid.lo[k]):
-            first -= 1
-        ranges.append(np.arange(first, last + 1))
-    mesh = np.meshgrid(*ranges, indexing="ij")
-    return np.ravel_multi_index(tuple(m.reshape(-1) for m in mesh), grid.shape)
+    """Ids of the cells that hold a point of the closed box [lo, hi] (it may be flat, e.g.
+    v = 0): the cells ``cell_of`` returns for its points, the ones the controller looks up.
+    A bound over them holds for every state of the box, since a state's certificate is that
+    of the cell holding it (a state on an edge shared by two cells is in the upper one only)."""
+    lo, hi = region_box(lo, hi, abst.grid.lo, abst.grid.hi)
+    return abst.grid.cells_holding(lo, hi)
 
 
 def region_steps(abst: Abstraction, steps: np.ndarray, lo: object, hi: object) -> float:
-    """The most certified steps over the cells meeting [lo, hi]: a bound for all its states."""
+    """The most certified steps over the cells holding a point of [lo, hi]: a bound for all
+    its states."""
     return float(np.max(np.asarray(steps)[region_cells(abst, lo, hi)]))

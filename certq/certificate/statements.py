@@ -157,7 +157,7 @@ def _start(c: Certificate) -> list[Statement]:
     return _condition(
         f"From every start state in [{lo}, {hi}] the goal is reached within "
         f"{_fmt(c.start_steps)} steps." if math.isfinite(c.start_steps) else
-        f"Some cell meeting the start box [{lo}, {hi}] is not certified to reach "
+        f"Some cell holding a point of the start box [{lo}, {hi}] is not certified to reach "
         f"the goal.")
 
 
@@ -205,7 +205,7 @@ def _safe_start(c: Certificate) -> list[Statement]:
     lo, hi = c.start
     if c.solution.winning[region_cells(c.abstraction, lo, hi)].all():
         return _condition(f"Every start state in [{lo}, {hi}] is kept safe forever.")
-    return _condition(f"Some cell meeting the start box [{lo}, {hi}] is not certified safe.")
+    return _condition(f"Some cell holding a point of the start box [{lo}, {hi}] is not certified safe.")
 
 
 def _apriori(c: Certificate) -> list[Statement]:

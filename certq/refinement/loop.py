@@ -19,7 +19,7 @@ import numpy as np
 
 from certq._checks import Progress, check_count, check_instance, check_real
 from certq.abstraction import Abstraction, Partition, abstract
-from certq.abstraction.grid import box_meets, region_box
+from certq.abstraction.grid import region_box
 from certq.abstraction.leaves import split_abstraction
 from certq.model import Model
 from certq.refinement import rules
@@ -36,7 +36,8 @@ class Round:
     winning_share: float  # share of the state box's volume won
     start_steps: float | None  # the certified worst case from start (inf: not all of it)
     split: int  # leaves split after this round (0 in the last)
-    seconds: float  # CPU seconds of the round: rebuild, solve and rule
+    seconds: float  # CPU seconds of the round: its build (or rebuild), solve and rule
+    build_seconds: float  # of which the build or the rebuild after the last split
 
     def line(self, number: int) -> str:
         """``round 3: 40,000 leaves, 61.2% won, worst case 131 from start``."""
@@ -86,9 +87,10 @@ def refine(model: Model, cells: object, *, leaves: int, start: tuple | None = No
     abst = replace(grid_abst, grid=Partition.uniform(grid_abst.grid))
     del grid_abst
     history: list[Round] = []
+    built = time.process_time() - t0
     while True:
         sol = solve(abst, gamma, objective=objective, **(solve_options or {}))
-        chosen, axes, round_ = _round(abst, sol, start, budget, t0)
+        chosen, axes, round_ = _round(abst, sol, start, budget, t0, built)
         done = (not chosen.size or (rounds is not None and len(history) + 1 >= rounds)
                 or (target is not None and round_.start_steps is not None
                     and round_.start_steps <= target))
@@ -100,17 +102,18 @@ def refine(model: Model, cells: object, *, leaves: int, start: tuple | None = No
             return Refinement(abst, sol, history)
         t0 = time.process_time()
         abst = split_abstraction(abst, chosen, axes)
+        built = time.process_time() - t0
 
 
 def _round(abst: Abstraction, sol: Solution, start: tuple | None, budget: int,
-           t0: float) -> tuple[np.ndarray, np.ndarray, Round]:
+           t0: float, built: float) -> tuple[np.ndarray, np.ndarray, Round]:
     """The leaves to split after this solve, their axes, and the round's record."""
     part = abst.grid
     policy = refine_policy(sol.q_low, sol.q_high, "low")
     winning = sol.winning
     start_steps = None
     if start is not None and sol.objective == "reach":
-        first = np.flatnonzero(part.cells_where(start, box_meets))
+        first = part.cells_holding(*start)
         steps = policy_steps(abst, policy)[first]
         start_steps = float(np.inf) if np.any(steps < 0) else \
             float(steps.max(initial=0) * abst.model.steps_per_transition)
@@ -125,4 +128,4 @@ def _round(abst: Abstraction, sol: Solution, start: tuple | None, budget: int,
     chosen, axes = rules.pick(abst, candidates, np.nan_to_num(gap, nan=np.inf),
                               budget - part.size)
     return chosen, axes, Round(part.size, abst.n_transitions, part.share(winning), start_steps,
-                               0, time.process_time() - t0)
+                               0, time.process_time() - t0, built)
