@@ -1,8 +1,8 @@
 """Build and solve time and peak memory against the number of (cell, input) pairs, 1e5 to 1e7.
 
 Three models: the gymnasium mountain car (2-D, 3 input values), SCOTS's vehicle (3-D, 49 input
-values) and a cart-pole defined here (4-D, 3 input values). Each size runs in ``--runs`` fresh
-subprocesses: times are the least of them (the machine is shared), peaks the largest. In its
+values) and the bundled cart-pole (4-D, 3 input values, ``load_model("cart_pole")``). Each size
+runs in ``--runs`` fresh subprocesses: times are the least of them (the machine is shared), peaks the largest. In its
 own process a build's peak resident size (VmHWM) is its own: it is read before the solve
 starts, and its increase over the peak just before ``abstract`` is compared with the stored
 relation (indptr + indices + the two reward tables). The table also gives the system part of
@@ -31,7 +31,6 @@ from pathlib import Path
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import casadi as ca
 import numpy as np
 from doc_section import replace_section
 
@@ -44,29 +43,10 @@ GAMMA = 0.99
 THREE = np.array([[-1.0], [0.0], [1.0]])
 
 
-def cart_pole() -> certq.Model:
-    """Gymnasium's CartPole-v1 dynamics (explicit Euler, tau 0.02), force in [-10, 10] N,
-    reward -1, goal a small box around the upright rest state."""
-    x = ca.SX.sym("x", 4)
-    u = ca.SX.sym("u", 1)
-    gravity, m_cart, m_pole, half_length, tau = 9.8, 1.0, 0.1, 0.5, 0.02
-    total = m_cart + m_pole
-    pos, vel, th, om = x[0], x[1], x[2], x[3]
-    force = 10.0 * u[0]
-    temp = (force + m_pole * half_length * om ** 2 * ca.sin(th)) / total
-    th_acc = (gravity * ca.sin(th) - ca.cos(th) * temp) / (
-        half_length * (4.0 / 3.0 - m_pole * ca.cos(th) ** 2 / total))
-    acc = temp - m_pole * half_length * th_acc * ca.cos(th) / total
-    nxt = ca.vertcat(pos + tau * vel, vel + tau * acc, th + tau * om, om + tau * th_acc)
-    return certq.Model(x, u, nxt, state_bounds=([-2.4, -3.0, -0.21, -3.0], [2.4, 3.0, 0.21, 3.0]),
-                       input_bounds=([-1.0], [1.0]), reward=-1.0,
-                       goal=([-0.5, -0.5, -0.05, -0.5], [0.5, 0.5, 0.05, 0.5]), name="cart_pole")
-
-
 def setup(name: str) -> tuple[certq.Model, np.ndarray, tuple[float, ...]]:
     """Model, input values and the relative cells per dimension of each benchmark model."""
     if name == "cart_pole":
-        return cart_pole(), THREE, (1.0, 1.0, 1.0, 1.0)
+        return certq.load_model("cart_pole"), THREE, (1.0, 1.0, 1.0, 1.0)
     if name == "scots_vehicle":
         from certq.models.scots_vehicle import CELLS, INPUT_VALUES
         return certq.load_model(name), INPUT_VALUES, tuple(float(c) for c in CELLS)

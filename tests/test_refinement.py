@@ -83,7 +83,9 @@ def test_balance_leaves_no_successor_coarser_than_a_split_leaf_after_enough_pass
     abst, _ = refined
     part = abst.grid
     chosen = np.array([5, 17, 60])
-    leaves, axes = rules.balanced(abst, chosen, rules.split_axes(part, chosen), passes=200)
+    leaves, axes, origin = rules.balanced(abst, chosen, rules.split_axes(part, chosen),
+                                          passes=200)
+    assert np.array_equal(origin[:3], [0, 1, 2]) and np.all((origin >= 0) & (origin < 3))
     assert np.unique(leaves).size == leaves.size and set(chosen) <= set(leaves.tolist())
     after = part.levels[part.leaf_nodes].astype(int)
     after[leaves, axes] += 1

@@ -78,54 +78,59 @@ def split_axes(partition: Partition, leaves: np.ndarray) -> np.ndarray:
 
 
 def balanced(abst: Abstraction, leaves: np.ndarray, axes: np.ndarray,
-             passes: int = BALANCE_PASSES) -> tuple[np.ndarray, np.ndarray]:
+             passes: int = BALANCE_PASSES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``leaves`` (split along ``axes``) with the successor leaves that would stay coarser
     than a split leaf whose pair lists them, each split along its largest lag, pass after
-    pass; a leaf is split once a round."""
+    pass; a leaf is split once a round. Also returns each leaf's origin: the position in
+    ``leaves`` of the first of them whose balance added it (its own for those)."""
     part = abst.grid
     after = part.levels[part.leaf_nodes].astype(np.int64)
     after[leaves, axes] += 1
-    chosen = np.zeros(abst.n_cells, bool)
-    chosen[leaves] = True
+    origin = np.full(abst.n_cells, -1, np.int64)
+    origin[leaves] = np.arange(leaves.size)
     out_leaves, out_axes, front = [leaves], [axes], leaves
     k = abst.n_inputs
     for _ in range(passes):
         owner, succ = successors_of(abst, (front[:, None] * k + np.arange(k)).reshape(-1))
         owner = front[owner // k]
-        keep = ~chosen[succ] & ~abst.terminal[succ]
+        keep = (origin[succ] < 0) & ~abst.terminal[succ]
         owner, succ = owner[keep], succ[keep]
         lag = after[owner] - after[succ]
         axis = np.argmax(lag, axis=1)
         behind = lag[np.arange(succ.size), axis] > 0
-        succ, axis = succ[behind], axis[behind]
-        succ, first = np.unique(succ, return_index=True)
-        axis = axis[first]
+        owner, succ, axis = owner[behind], succ[behind], axis[behind]
+        order = np.lexsort((origin[owner], succ))  # per successor, its first origin first
+        succ, first = np.unique(succ[order], return_index=True)
+        axis, came = axis[order][first], origin[owner[order][first]]
         fits = part.can_split(succ, axis)
-        succ, axis = succ[fits], axis[fits]
+        succ, axis, came = succ[fits], axis[fits], came[fits]
         if not succ.size:
             break
         after[succ, axis] += 1
-        chosen[succ] = True
+        origin[succ] = came
         out_leaves.append(succ)
         out_axes.append(axis)
         front = succ
-    return np.concatenate(out_leaves), np.concatenate(out_axes)
+    out = np.concatenate(out_leaves)
+    return out, np.concatenate(out_axes), origin[out]
 
 
 def pick(abst: Abstraction, candidates: np.ndarray, gap: np.ndarray,
          room: int) -> tuple[np.ndarray, np.ndarray]:
     """The leaves to split this round and their axes: the candidates of largest gap first,
-    balanced along the flow, at most ``room`` (each split adds one leaf). Fewer candidates are
-    taken while their balance overflows the room; where even one overflows it, its balance is
-    cut to the room, the passes nearest the candidate kept."""
+    balanced along the flow, at most ``room`` (each split adds one leaf). Where the balance
+    of all of them overflows the room, the first candidates are kept with their balance, as
+    many as fit; where even the first one's overflows it, its balance is cut to the room, the
+    passes nearest the candidate kept."""
     candidates = candidates[np.argsort(-gap[candidates], kind="stable")]
     candidates = candidates[abst.grid.can_split(candidates, split_axes(abst.grid, candidates))]
-    take = min(candidates.size, room)
-    if take <= 0:
+    chosen = candidates[:max(0, min(candidates.size, room))]
+    if not chosen.size:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    while True:
-        chosen = candidates[:take]
-        leaves, axes = balanced(abst, chosen, split_axes(abst.grid, chosen))
-        if leaves.size <= room or take == 1:
-            return leaves[:room], axes[:room]
-        take = max(1, min(take - 1, take * room // leaves.size))
+    leaves, axes, origin = balanced(abst, chosen, split_axes(abst.grid, chosen))
+    if leaves.size > room:
+        cut = np.sort(origin)[room]  # the candidates before it fit with their balance
+        keep = origin < cut
+        leaves, axes = (leaves[keep], axes[keep]) if keep.any() else (leaves[:room],
+                                                                     axes[:room])
+    return leaves, axes
