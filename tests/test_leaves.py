@@ -9,6 +9,7 @@ import pytest
 
 import certq
 from certq.abstraction.grid import GOAL, OUTSIDE, Grid, InputSet
+from certq.abstraction import leaves as leaves_module
 from certq.abstraction.leaves import abstract_leaves, split_abstraction
 from certq.abstraction.partition import Partition
 
@@ -114,3 +115,32 @@ def test_split_abstraction_refuses_a_grids_abstraction():
     model = certq.load_model("van_der_pol")
     with pytest.raises(ValueError, match="over a Partition"):
         split_abstraction(certq.abstract(model, cells=[5, 5], input_values=THREE), [0], 0)
+
+
+@pytest.mark.parametrize("enclosure", ["jacobian", "interval", "hybrid"])
+@pytest.mark.parametrize("name", ["car_avoid", "van_der_pol"])
+def test_grid_rows_and_leaf_slabs_give_the_same_boxes(monkeypatch, name, enclosure):
+    """Leaves enclosed on the rows of their refined grid, or in slabs of leaves: the same
+    floats, box for box (every leaf is enclosed both ways)."""
+    model = MODELS[name]()
+    part = _refined(model, 5)
+    inputs = InputSet(*model.input_bounds, values=THREE)
+    ids = np.arange(part.size)
+    monkeypatch.setattr(leaves_module, "dense", lambda *args: 0.0)  # never a grid row
+    by_leaves = leaves_module._boxes(model, part, inputs, enclosure, ids)
+    monkeypatch.setattr(leaves_module, "dense", lambda *args: 1e9)  # each row with a leaf
+    assert sum(w.size for _, w, _ in leaves_module._grid_rows(part, ids, 3, 1e9)) == part.size
+    by_rows = leaves_module._boxes(model, part, inputs, enclosure, ids)
+    for field in ("lo", "hi", "undefined", "g_lo", "g_hi"):
+        mine, theirs = getattr(by_rows, field), getattr(by_leaves, field)
+        assert np.array_equal(mine, theirs, equal_nan=True), field
+
+
+def test_the_rate_of_grid_rows_is_measured_once_per_model_and_enclosure():
+    model = certq.load_model("van_der_pol")
+    base = Grid(*model.state_bounds, [20, 20])
+    inputs = InputSet(*model.input_bounds, values=THREE)
+    rate = leaves_module.dense(model, base, inputs, "jacobian")
+    assert np.isfinite(rate) and rate > 0
+    assert leaves_module.dense(model, base, inputs, "jacobian") == rate  # kept, not re-timed
+    assert ("jacobian", 3) in leaves_module._DENSE[model]

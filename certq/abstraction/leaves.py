@@ -7,11 +7,16 @@ abstraction, entry for entry (tests/test_leaves.py).
 
 from __future__ import annotations
 
+import time
+import weakref
+from dataclasses import dataclass
+from typing import Iterator
+
 import numpy as np
 
 from certq.abstraction.csr import concat_ranges, index_type
 from certq.abstraction.enclosures import METHODS, reward_bounds, successor_boxes
-from certq.abstraction.grid import InputSet, box_inside, box_meets
+from certq.abstraction.grid import Grid, InputSet, box_inside, box_meets
 from certq.abstraction.partition import Partition
 from certq.abstraction.relation import Abstraction
 from certq.abstraction.slab import Slab
@@ -20,6 +25,13 @@ from certq.model import Model
 
 SLAB_LEAVES = 1 << 14
 """Leaves enclosed together: large enough for numpy, small for the cache."""
+SLAB_PAIRS = 1 << 16
+"""Pairs of a slab of grid rows, as certq.abstract's."""
+CHUNK_LEAVES = 1 << 20
+"""Leaves whose boxes are held at once (16 k n bytes each, k inputs, n states)."""
+_DENSE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+"""Per model, per (enclosure, number of inputs): how many cells a grid row encloses in the
+time a slab of leaves encloses one leaf (measured once, :func:`dense`)."""
 
 
 def abstract_leaves(model: Model, partition: Partition, inputs: InputSet,
@@ -100,16 +112,146 @@ def _pairs(leaves: np.ndarray, k: int) -> np.ndarray:
 def _leaves(model: Model, partition: Partition, inputs: InputSet, enclosure: str,
             leaves: np.ndarray, flags: list) -> tuple[np.ndarray, ...]:
     """Successor counts and ids of every pair of ``leaves`` (in their order) and their reward
-    bounds, slab by slab; ``flags`` are their terminal flags (``_FLAGS`` order)."""
+    bounds, CHUNK_LEAVES at a time; ``flags`` are their terminal flags (``_FLAGS`` order)."""
     terminal = flags[0] | flags[2]
-    lo, hi = partition.bounds(leaves)
     pieces = [(np.zeros(0, np.int64), np.zeros(0, np.int32), np.zeros((0, inputs.size)),
                np.zeros((0, inputs.size)))]
-    for start in range(0, leaves.size, SLAB_LEAVES):
-        at = slice(start, min(start + SLAB_LEAVES, leaves.size))
-        rows = Slab.of_leaves(lo[at], hi[at], at)
-        pieces.append(_slab(model, partition, inputs, enclosure, rows, terminal[at]))
+    for start in range(0, leaves.size, CHUNK_LEAVES):
+        at = slice(start, min(start + CHUNK_LEAVES, leaves.size))
+        boxes = _boxes(model, partition, inputs, enclosure, leaves[at])
+        for first in range(0, boxes.size, SLAB_LEAVES):
+            part = slice(first, min(first + SLAB_LEAVES, boxes.size))
+            pieces.append(_successors(model, partition, boxes, part, terminal[at][part]))
     return tuple(np.concatenate(parts) for parts in zip(*pieces))
+
+
+@dataclass
+class _Boxes:
+    """The successor boxes (pair by pair, (N k, n)), where the map may be undefined, and the
+    reward bounds ((N, k)) of N leaves, filled slab by slab."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    undefined: np.ndarray
+    g_lo: np.ndarray
+    g_hi: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return len(self.g_lo)
+
+    @classmethod
+    def empty(cls, n: int, k: int, dim: int) -> _Boxes:
+        return cls(np.empty((n * k, dim)), np.empty((n * k, dim)), np.zeros(n * k, bool),
+                   np.empty((n, k)), np.empty((n, k)))
+
+    def put(self, rows: Slab, model: Model, inputs: InputSet, enclosure: str,
+            where: np.ndarray, cells: np.ndarray) -> None:
+        """Enclose the slab and keep its cells ``cells`` (ids within the slab) as the leaves
+        at positions ``where``."""
+        g_lo, g_hi = reward_bounds(model, rows, inputs)
+        lo, hi, undefined = successor_boxes(model, rows, inputs, enclosure, None)
+        k = inputs.size
+        pairs, into = _pairs(cells, k), _pairs(where, k)
+        for axis, (a, b) in enumerate(zip(lo, hi)):
+            self.lo[into, axis] = a.reshape(-1)[pairs]
+            self.hi[into, axis] = b.reshape(-1)[pairs]
+        self.undefined[into] = undefined.reshape(-1)[pairs]
+        self.g_lo[where], self.g_hi[where] = g_lo[cells], g_hi[cells]
+
+
+def _boxes(model: Model, partition: Partition, inputs: InputSet, enclosure: str,
+           leaves: np.ndarray) -> _Boxes:
+    """The boxes of ``leaves``: on the rows of the refined grids that hold enough of them
+    (:func:`_grid_rows`), the others in slabs of leaves."""
+    boxes = _Boxes.empty(leaves.size, inputs.size, partition.dim)
+    done = np.zeros(leaves.size, bool)
+    if enclosure != "local-lipschitz":  # its radius takes a slab's widest cell: per leaf only
+        rate = dense(model, partition.base, inputs, enclosure)
+        for rows, where, cells in _grid_rows(partition, leaves, inputs.size, rate):
+            boxes.put(rows, model, inputs, enclosure, where, cells)
+            done[where] = True
+    rest = np.flatnonzero(~done)
+    lo, hi = partition.bounds(leaves[rest])
+    for start in range(0, rest.size, SLAB_LEAVES):
+        at = slice(start, min(start + SLAB_LEAVES, rest.size))
+        boxes.put(Slab.of_leaves(lo[at], hi[at], at), model, inputs, enclosure, rest[at],
+                  np.arange(at.stop - at.start))
+    return boxes
+
+
+def dense(model: Model, base: Grid, inputs: InputSet, enclosure: str) -> float:
+    """How many cells of grid rows cost one leaf of a slab of leaves, for this model and
+    enclosure: timed once, on the base grid's first rows enclosed both ways (the same boxes,
+    tests/test_leaves.py), so that the rows are used where they pay."""
+    kept = _DENSE.setdefault(model, {})
+    key = (enclosure, inputs.size)
+    if key not in kept:
+        row = base.size // base.shape[0]
+        rows = Slab.of(base, 0, max(1, min(base.shape[0], SLAB_PAIRS // (row * inputs.size))))
+        cells = np.arange(rows.cells.stop)
+        seconds = []
+        for slab in (rows, Slab.of_leaves(*base.cell_bounds(cells), slice(0, cells.size))):
+            t0 = time.process_time()
+            reward_bounds(model, slab, inputs)
+            successor_boxes(model, slab, inputs, enclosure, None)
+            seconds.append(time.process_time() - t0)
+        kept[key] = seconds[1] / max(seconds[0], 1e-9)
+    return kept[key]
+
+
+def _grid_rows(partition: Partition, leaves: np.ndarray, k: int,
+               rate: float) -> Iterator[tuple[Slab, np.ndarray, np.ndarray]]:
+    """Slabs of whole rows (along axis 0) of the refined grids whose cells cost less than
+    enclosing the ``leaves`` they hold one by one (``rate`` cells a leaf), with the positions
+    of those leaves in ``leaves`` and their cell ids within the slab. A leaf of levels l is a
+    cell of the grid of K 2^l cells (the same float edges), whose slabs share every term of
+    the tapes that depends on only some axes."""
+    nodes = partition.leaf_nodes[leaves]
+    levels, index = partition.levels[nodes].astype(np.int64), partition.index[nodes]
+    kinds, kind = np.unique(levels, axis=0, return_inverse=True)
+    base = partition.base
+    for j, level in enumerate(kinds):
+        at = np.flatnonzero(kind.reshape(-1) == j)
+        grid = Grid(base.lo, base.hi, np.asarray(base.shape, np.int64) << level)
+        row = grid.size // grid.shape[0]
+        rows, held = np.unique(index[at, 0], return_counts=True)
+        dense = rows[held * rate >= 2 * row]  # twice as cheap, for the copies
+        if not dense.size:
+            continue
+        flat = np.ravel_multi_index(tuple(index[at].T), grid.shape)
+        per_slab = max(1, SLAB_PAIRS // (row * k))
+        # Runs of consecutive dense rows, cut into slabs of at most per_slab rows.
+        breaks = np.flatnonzero((np.diff(dense) != 1) | (np.arange(1, dense.size) % per_slab
+                                                          == 0)) + 1
+        for run in np.split(dense, breaks):
+            start, stop = int(run[0]), int(run[-1]) + 1
+            inside = (flat >= start * row) & (flat < stop * row)
+            yield Slab.of(grid, start, stop), at[inside], flat[inside] - start * row
+
+
+def _successors(model: Model, partition: Partition, boxes: _Boxes, part: slice,
+                terminal: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The successor counts, successor ids (leaves, then OUTSIDE and GOAL per pair, as the
+    grid's relation stores them) and reward bounds of the leaves ``part`` of ``boxes``."""
+    k = boxes.g_lo.shape[1]
+    pairs = slice(part.start * k, part.stop * k)
+    blo, bhi = boxes.lo[pairs].copy(), boxes.hi[pairs]
+    live = ~np.repeat(terminal, k)
+    out, goal = overflow(list(blo.T), list(bhi.T), model.state_bounds, model.goal)
+    out = (out | boxes.undefined[pairs]) & live
+    goal &= live
+    blo[~live] = np.nan  # a terminal pair has no successors
+    found, ids = partition.meeting(blo, bhi)
+    inner = np.diff(found)
+    counts = inner + out + goal
+    starts = np.cumsum(counts) - counts
+    indices = np.empty(int(counts.sum()), np.int32)
+    indices[concat_ranges(starts, inner)] = ids
+    n = partition.size
+    indices[(starts + inner)[out]] = n
+    indices[(starts + inner + out)[goal]] = n + 1
+    return counts, indices, boxes.g_lo[part], boxes.g_hi[part]
 
 
 def _terminal_leaves(model: Model, partition: Partition, leaves: np.ndarray,
@@ -130,29 +272,3 @@ def _terminal_leaves(model: Model, partition: Partition, leaves: np.ndarray,
         avoid_inside |= where(b, box_inside)
         avoid_meets |= where(b, box_meets, exact=True)
     return [goal_inside, goal_meets, avoid_inside, avoid_meets]
-
-
-def _slab(model: Model, partition: Partition, inputs: InputSet, enclosure: str, rows: Slab,
-          terminal: np.ndarray) -> tuple[np.ndarray, ...]:
-    """One slab's successor counts, successor ids (leaves, then OUTSIDE and GOAL per pair, as
-    the grid's relation stores them) and reward bounds."""
-    g_lo, g_hi = reward_bounds(model, rows, inputs)
-    lo, hi, undefined = successor_boxes(model, rows, inputs, enclosure, None)
-    m = undefined.size
-    lo, hi = [a.reshape(m) for a in lo], [a.reshape(m) for a in hi]
-    live = ~np.repeat(terminal, inputs.size)
-    out, goal = overflow(lo, hi, model.state_bounds, model.goal)
-    out = (out | undefined.reshape(m)) & live
-    goal &= live
-    blo, bhi = np.stack(lo, axis=1), np.stack(hi, axis=1)
-    blo[~live] = np.nan  # a terminal pair has no successors
-    found, ids = partition.meeting(blo, bhi)
-    inner = np.diff(found)
-    counts = inner + out + goal
-    starts = np.cumsum(counts) - counts
-    indices = np.empty(int(counts.sum()), np.int32)
-    indices[concat_ranges(starts, inner)] = ids
-    n = partition.size
-    indices[(starts + inner)[out]] = n
-    indices[(starts + inner + out)[goal]] = n + 1
-    return counts, indices, g_lo, g_hi
