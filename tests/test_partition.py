@@ -184,3 +184,27 @@ def test_compiled_meeting_is_numpys_bit_for_bit(seed, monkeypatch):
     for got, want in zip(compiled, by_numpy):
         assert got.dtype == want.dtype and np.array_equal(got, want)
     assert compiled[1].size > 10 * len(blo)
+
+
+def test_half_widths_hold_every_leaf_about_its_centre_in_real_arithmetic():
+    """Partition.half_widths and Slab.of_leaves round up: c - h <= lo and hi <= c + h exactly,
+    for leaves whose centres and differences round."""
+    from fractions import Fraction
+
+    from certq.abstraction.slab import Slab
+
+    # Edges near a tiny negative bound make c - lo inexact, so the rounding up matters.
+    base = Grid(np.array([-1e-17, -7.0]), np.array([1.0, 3e-17]), [7, 3])
+    part = Partition.uniform(base)
+    rng = np.random.default_rng(11)
+    for _ in range(7):
+        chosen = rng.choice(part.size, part.size // 2, replace=False)
+        part = part.split(chosen, rng.integers(0, 2, chosen.size))
+    lo, hi = part.bounds(np.arange(part.size))
+    slab = Slab.of_leaves(lo, hi, slice(0, part.size))
+    centre = (lo + hi) / 2
+    for half in (np.stack(part.half_widths, axis=1), slab.half_widths[0]):
+        for i in range(part.size):
+            for k in range(part.dim):
+                c, h = Fraction(float(centre[i, k])), Fraction(float(half[i, k]))
+                assert c - h <= Fraction(float(lo[i, k])) and Fraction(float(hi[i, k])) <= c + h

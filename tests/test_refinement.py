@@ -6,6 +6,7 @@ and the exported controller's tree walk."""
 from __future__ import annotations
 
 import json
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -201,17 +202,34 @@ def test_the_image_shows_the_leaf_of_every_pixel_centre(car):
     assert np.array_equal(shown, mask[ids])  # every leaf is wider than a pixel here
 
 
-def test_successor_spread_over_leaves_bounds_the_distances(refined):
-    abst, _ = refined
+@pytest.fixture(scope="module")
+def tiny_bound():
+    """An abstraction over leaves whose hulls span a tiny negative bound to numbers near 1,
+    so that their widths round."""
+    import casadi as ca
+
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    model = certq.Model(x, u, ca.vertcat(0.93 * x[0] + 0.05 * u, 0.8 * x[1] + 0.1 * x[0]),
+                        state_bounds=([-1e-17, -3e-17], [1.0, 2.0]), input_bounds=([0.0], [1.0]),
+                        reward=-1.0, name="tiny_bound")
+    return abstract_leaves(model, _random_partition(model, 8, base=(9, 7)),
+                           InputSet(*model.input_bounds, values=[[0.0], [1.0]]))
+
+
+@pytest.mark.parametrize("which", ["car", "tiny_bound"])
+def test_successor_spread_over_leaves_bounds_the_distances_exactly(refined, tiny_bound, which):
+    abst = refined[0] if which == "car" else tiny_bound
     spread = successor_spread(abst)
     part = abst.grid
-    for p in range(0, abst.n_pairs, 7):
+    for p in range(0, abst.n_pairs, 3):
         succ = sorted(_successor_sets(abst, [p])[0])
         if not succ:
             continue
         lo, hi = part.bounds(np.array(succ))
-        width = np.max(hi.max(axis=0) - lo.min(axis=0))
-        assert spread.to_any[p] >= width and spread.between[p] >= width
+        for k in range(part.dim):  # the hull's width in real arithmetic
+            width = Fraction(float(hi[:, k].max())) - Fraction(float(lo[:, k].min()))
+            assert Fraction(float(spread.to_any[p])) >= width
+            assert Fraction(float(spread.between[p])) >= width
         assert spread.single[p] == (len(succ) == 1)
 
 

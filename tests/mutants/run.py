@@ -51,7 +51,7 @@ MARKERS = {False: ("<!-- mutants: begin -->", "<!-- mutants: end -->"),
 SITE = Path(__file__).resolve().parent / "site"
 """Holds the ``sitecustomize`` that makes ``certq.models`` the copy's (CERTQ_MUTANT_COPY)."""
 KERNELS = ("successors.c", "solve_kernel.c", "learn_kernel.c", "affine.c", "safety_kernel.c",
-           "product_kernel.c", "reverse_kernel.c")
+           "product_kernel.c", "reverse_kernel.c", "partition_kernel.c")
 """The kernels compiled from a file each (interval.c is compiled into every tape); the
 headers every kernel is compiled after are rounding.h and csr.h."""
 

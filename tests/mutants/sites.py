@@ -29,11 +29,12 @@ SITES = "tests/test_rounding_sites.py"
 _INCLUSION = ("tests/test_interval.py", "tests/test_inclusion.py", "tests/test_native.py",
               "tests/test_float_error.py", "tests/test_float_map.py")
 _ABSTRACTION = (EXACT, SITES, EDGES, "tests/test_affine.py", "tests/test_avoid_edges.py",
-                "tests/test_abstraction.py", "tests/test_successors.py", "tests/test_soundness.py")
+                "tests/test_abstraction.py", "tests/test_successors.py", "tests/test_partition.py",
+                "tests/test_leaves.py", "tests/test_soundness.py")
 _SOLUTION = (EXACT, SITES, "tests/test_sweep_kernel.py", "tests/test_solve.py",
              "tests/test_strategy.py", "tests/test_learn.py", "tests/test_theorem3.py")
 _CERTIFICATE = (EXACT, SITES, "tests/test_apriori.py", "tests/test_stability.py",
-                "tests/test_lipschitz.py")
+                "tests/test_lipschitz.py", "tests/test_refinement.py")
 KILLERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("certq/inclusion/float_", (SITES, "tests/test_float_error.py") + _INCLUSION),
     ("certq/inclusion/", _INCLUSION),
