@@ -166,8 +166,10 @@ def _boxes(model: Model, partition: Partition, inputs: InputSet, enclosure: str,
     (:func:`_grid_rows`), the others in slabs of leaves."""
     boxes = _Boxes.empty(leaves.size, inputs.size, partition.dim)
     done = np.zeros(leaves.size, bool)
-    if enclosure != "local-lipschitz":  # its radius takes a slab's widest cell: per leaf only
-        rate = dense(model, partition.base, inputs, enclosure)
+    # "local-lipschitz" takes its radius from a slab's widest cell: leaves go in slabs alone.
+    rate = 0.0 if enclosure == "local-lipschitz" else \
+        dense(model, partition.base, inputs, enclosure)
+    if rate >= 2:  # below it, not even a row of leaves only would pay for the copies
         for rows, where, cells in _grid_rows(partition, leaves, inputs.size, rate):
             boxes.put(rows, model, inputs, enclosure, where, cells)
             done[where] = True
