@@ -16,12 +16,12 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import argparse  # noqa: E402
 import time  # noqa: E402
 
-import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 from doc_section import DOCS, replace_section  # noqa: E402
 
 import certq  # noqa: E402
 from certq.solvers import policy_steps  # noqa: E402
+from certq.ui.gym import GymPolicy, run_episodes  # noqa: E402
 
 VALUES = [[-1.0], [0.0], [1.0]]
 START = ([-0.6, 0.0], [-0.4, 0.0])
@@ -30,22 +30,11 @@ TARGETS = {"leaves": 1_000_000, "worst": 108, "mean": 99.7}
 
 
 def episodes(controller, count: int = 1000) -> tuple[float, float, int]:
-    """Success share, mean and longest length of ``count`` seeded episodes (200 steps)."""
-    env = gym.make("MountainCar-v0")
-    lengths, success = [], []
-    for seed in range(count):
-        env.reset(seed=seed)
-        done, t = False, 0
-        while not done:
-            u = controller(np.array(env.unwrapped.state, float))
-            _, _, terminated, truncated, _ = env.step(int(u[0]) + 1)
-            t += 1
-            done = terminated or truncated
-        lengths.append(t)
-        success.append(terminated)
-    env.close()
-    lengths, success = np.array(lengths), np.array(success)
-    return float(success.mean()), float(lengths[success].mean()), int(lengths[success].max())
+    """Success share, mean and longest length of ``count`` seeded episodes (200 steps), the
+    controller reading gymnasium's float64 state."""
+    stats = run_episodes(GymPolicy(controller), episodes=count)
+    done = stats.lengths[stats.success]
+    return stats.success_rate, float(done.mean()), int(done.max())
 
 
 def worst_from_start(abst: certq.Abstraction, sol: certq.Solution) -> float:
