@@ -147,6 +147,23 @@ def test_refine_refuses_bad_arguments(car, kwargs, match):
         certq.refine(car, [60, 60], input_values=THREE, **kwargs)
 
 
+@pytest.mark.parametrize("kwargs, error, match", [
+    (dict(leaves=10), ValueError, "fewer than the 4,000,000 cells"),
+    (dict(leaves=10**7, gamma=1.5), ValueError, "gamma"),
+    (dict(leaves=10**7, objective="bogus"), ValueError, "objective"),
+    (dict(leaves=10**7, solve_options={"bogus": 1}), TypeError, "solve_options takes"),
+    (dict(leaves=10**7, enclosure="centre"), ValueError, "sound enclosure"),
+    (dict(leaves=10**7, start=5), ValueError, "start must be a box"),
+])
+def test_refine_refuses_bad_arguments_before_any_work(car, monkeypatch, kwargs, error, match):
+    def no_work(*args, **kw):
+        raise AssertionError("the abstraction was built before the arguments were checked")
+
+    monkeypatch.setattr(certq.refinement.loop, "abstract", no_work)
+    with pytest.raises(error, match=match):
+        certq.refine(car, [2000, 2000], input_values=THREE, **kwargs)
+
+
 @pytest.mark.parametrize("kwargs, match", [
     (dict(refine=10**4, solver="q-learning"), "solver='vi'"),
     (dict(refine=10**4, horizon=3), "no horizon"),
@@ -270,3 +287,59 @@ def test_start_region_over_leaves_is_the_leaves_holding_its_points(car):
         cells = certq.certificate.reach.region_cells(abst, b_lo, b_hi)
         meets = (lo <= b_hi) & ((b_lo < hi) | (hi == part.hi))  # half-open leaves
         assert cells.tolist() == np.flatnonzero(meets.all(axis=1)).tolist()
+
+
+def test_beyond_the_kernels_dimensions_the_leaf_search_is_numpy():
+    """partition_kernel.c holds 16 dimensions; a 24-dimensional partition must not reach it."""
+    d = 24
+    part = Partition.uniform(Grid(np.zeros(d), np.ones(d), [2] + [1] * (d - 1)))
+    indptr, ids = part.meeting(np.zeros((1, d)), np.ones((1, d)))
+    assert indptr.tolist() == [0, 2] and ids.tolist() == [0, 1]
+
+
+def test_a_split_tree_beyond_max_level_is_refused():
+    from certq.abstraction.partition import MAX_LEVEL
+
+    part = Partition.uniform(Grid([0.0], [1.0], [1]))
+    while part.levels[part.leaf_nodes].max() < MAX_LEVEL:
+        part = part.split([part.size - 1], 0)  # the last leaf, always the upper half
+    arrays = dict(part.arrays())
+    Partition.from_arrays(part.base, arrays)  # at MAX_LEVEL: accepted
+    n = arrays["axis"].size
+    arrays["axis"] = np.append(arrays["axis"], [-1, -1]).astype(np.int8)
+    arrays["axis"][n - 1] = 0
+    arrays["child"] = np.append(arrays["child"], [-1, -1])
+    arrays["child"][n - 1] = n
+    last_level, last_index = arrays["levels"][n - 1], arrays["index"][n - 1]
+    arrays["levels"] = np.vstack([arrays["levels"], last_level + 1, last_level + 1])
+    arrays["index"] = np.vstack([arrays["index"], 2 * last_index, 2 * last_index + 1])
+    with pytest.raises(ValueError, match="not a split tree"):
+        Partition.from_arrays(part.base, arrays)
+
+
+def test_local_lipschitz_boxes_of_a_leaf_do_not_depend_on_its_neighbours():
+    import casadi as ca
+
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    model = certq.Model(x, u, 0.5 * x + 2 + 0 * u, ([0.0], [4.0]), ([0.0], [0.0]),
+                        name="affine")
+    inputs = InputSet([0.0], [0.0], values=[[0.0]])
+    abst = abstract_leaves(model, Partition.uniform(Grid([0.0], [4.0], [2])), inputs,
+                           "local-lipschitz")
+    for _ in range(4):
+        abst = certq.split_abstraction(abst, [int(abst.grid.cell_of([[0.0]])[0])], [0])
+    fresh = abstract_leaves(model, abst.grid, inputs, "local-lipschitz")
+    assert np.array_equal(abst.indptr, fresh.indptr)
+    assert np.array_equal(abst.indices, fresh.indices)
+
+
+def test_a_single_cell_exports():
+    model = certq.load_model("van_der_pol")
+    part = Partition.uniform(Grid(*model.state_bounds, [1, 1]))
+    abst = abstract_leaves(model, part, InputSet(*model.input_bounds, values=[[0.5]]))
+    controller = certq.solve(abst, 0.9).controller("low")
+    fn = controller_function(controller)
+    X = np.array([[0.0, 0.0], [2.0, 3.0], [-2.0, -3.0], [2.5, 0.0]])
+    U = np.array(fn(X.T)).T
+    assert np.array_equal(np.isnan(U), np.isnan(controller(X)))
+    assert np.array_equal(U[:3], controller(X)[:3])

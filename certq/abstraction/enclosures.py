@@ -222,10 +222,13 @@ def _lipschitz_radii(model: Model, rows: Slab, inputs: InputSet,
 
 def _local_lipschitz_radii(model: Model, rows: Slab, inputs: InputSet,
                            ball: Ball | None) -> list[np.ndarray]:
-    """"local-lipschitz": the paper's radius with the constants bounded on each pair."""
+    """"local-lipschitz": the paper's radius with the constants bounded on each pair. eta is
+    the slab's largest cell half-width (a grid's cells are one size), or each leaf's own, so
+    that a leaf's box does not depend on the leaves enclosed beside it."""
     n = model.n
     jac, columns = _jacobian_bounds(model, rows, inputs)
-    eta = np.float64(max(np.max(h) for h in rows.half_widths))
+    eta = np.max(rows.half_widths[0], axis=1)[:, None] if rows.leafwise else \
+        np.float64(max(np.max(h) for h in rows.half_widths))
     mu = np.float64(np.max(inputs.half_widths)) if inputs.half_widths.size else 0.0
     omega = np.float64(model.disturbance_radius)
     w_first = columns - model.p

@@ -33,6 +33,10 @@ MAX_LEVEL = 40
 axis too, where the exact edges' enclosures hold (:func:`exact_edges`)."""
 
 
+KERNEL_MAX_DIM = 16
+"""The most state dimensions ``partition_kernel.c`` holds (its MAX_DIM); numpy beyond."""
+
+
 class Partition:
     """Leaves of dyadic splits of a uniform base grid's cells (see the module docstring)."""
 
@@ -106,7 +110,8 @@ class Partition:
     @classmethod
     def from_arrays(cls, base: Grid, arrays: dict) -> Partition:
         """The partition of :meth:`arrays` over ``base``; ValueError where they do not form a
-        split tree of it (each half one level finer than its node along the node's axis)."""
+        split tree of it (each half one level finer than its node along the node's axis,
+        within MAX_LEVEL and MAX_CELLS)."""
         axis, levels, index, child = (np.asarray(arrays[k]) for k in
                                       ("axis", "levels", "index", "child"))
         n, d = base.size, base.dim
@@ -131,6 +136,10 @@ class Partition:
                         np.array_equal(index[c + half], want_index)
         elif ok:
             ok = axis.size == n
+        if ok:  # within the limits split() keeps, where the refined edges' enclosures hold
+            finest = levels.astype(np.int64).max(axis=0, initial=0)
+            ok = bool(np.all(finest <= MAX_LEVEL) and
+                      np.all(np.asarray(base.shape, np.int64) << finest <= MAX_CELLS))
         if not ok:
             raise ValueError("the arrays are not a split tree of the base grid")
         return cls(base, axis.astype(np.int8), levels.astype(np.uint8),
@@ -238,7 +247,7 @@ class Partition:
         blo = np.ascontiguousarray(np.atleast_2d(blo), float)
         bhi = np.ascontiguousarray(np.atleast_2d(bhi), float)
         first, span = self._base_ranges(blo, bhi)
-        lib = native.kernel("partition_kernel.c")
+        lib = native.kernel("partition_kernel.c") if self.dim <= KERNEL_MAX_DIM else None
         if lib is None:
             return self._meeting_numpy(blo, bhi, first, span)
         g = self.base

@@ -42,6 +42,11 @@ class Slab:
         return cls([(lo, hi)], [centre], [half], leaves)
 
     @property
+    def leafwise(self) -> bool:
+        """Whether the slab holds a partition's leaves (one axis of (N, n) arrays)."""
+        return np.ndim(self.half_widths[0]) == 2
+
+    @property
     def widths(self) -> tuple[int, ...]:
         """State variables per axis: (1, ..., 1) for a grid slab, (n,) for leaves."""
         return tuple(int(np.prod(np.shape(c)[1:], dtype=np.int64)) for c in self.centres)

@@ -12,19 +12,21 @@ in the relation; other solvers start from their default tables.
 
 from __future__ import annotations
 
+import inspect
 import time
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from certq._checks import Progress, check_count, check_instance, check_real
-from certq.abstraction import Abstraction, Partition, abstract
+from certq._checks import (Progress, check_choice, check_count, check_gamma, check_instance,
+                           check_real)
+from certq.abstraction import METHODS, Abstraction, Grid, Partition, abstract
 from certq.abstraction.grid import region_box
 from certq.abstraction.leaves import split_abstraction
 from certq.model import Model
 from certq.refinement import rules
 from certq.solution import Solution, policy as refine_policy
-from certq.solvers import policy_steps, solve
+from certq.solvers import OBJECTIVES, policy_steps, solve
 
 
 @dataclass(frozen=True)
@@ -70,20 +72,12 @@ def refine(model: Model, cells: object, *, leaves: int, start: tuple | None = No
     ``progress(leaves, budget, note=line)`` is called after each round. The abstraction is
     built with ``enclosure`` (any of ``certq.METHODS`` but the global "lipschitz") and solved
     by ``certq.solve`` (with ``solve_options``)."""
-    check_instance(model, Model, "model")
-    budget = check_count(leaves, "leaves", 1)
+    budget, start = _checked(model, cells, leaves, start, gamma, enclosure, objective,
+                             solve_options, build)
     rounds = None if rounds is None else check_count(rounds, "rounds", 1)
     target = None if target is None else check_real(target, "target", least=0)
-    if start is not None:
-        start = region_box(*start, *model.state_bounds)
-    if enclosure == "lipschitz":
-        raise ValueError("refinement needs an enclosure bounded per leaf; 'lipschitz' bounds "
-                         "its constants over the whole grid")
     t0 = time.process_time()
     grid_abst = abstract(model, cells, enclosure=enclosure, **build)
-    if grid_abst.n_cells > budget:
-        raise ValueError(f"refine={budget:,} leaves is fewer than the {grid_abst.n_cells:,} "
-                         f"cells of the grid it starts from")
     abst = replace(grid_abst, grid=Partition.uniform(grid_abst.grid))
     del grid_abst
     history: list[Round] = []
@@ -103,6 +97,38 @@ def refine(model: Model, cells: object, *, leaves: int, start: tuple | None = No
         t0 = time.process_time()
         abst = split_abstraction(abst, chosen, axes)
         built = time.process_time() - t0
+
+
+def _checked(model: Model, cells: object, leaves: object, start: object, gamma: object,
+             enclosure: object, objective: object, solve_options: object,
+             build: dict) -> tuple[int, tuple | None]:
+    """Every argument of :func:`refine` that can be checked before any work (the grid's
+    count of cells among them); returns the leaf budget and the start box."""
+    check_instance(model, Model, "model")
+    budget = check_count(leaves, "leaves", 1)
+    check_gamma(gamma)
+    if enclosure not in METHODS or enclosure == "lipschitz":
+        raise ValueError(f"refinement needs a sound enclosure bounded per leaf, one of "
+                         f"{[m for m in METHODS if m != 'lipschitz']}; got {enclosure!r}")
+    if objective is not None:
+        check_choice(objective, "objective", OBJECTIVES)
+    if objective == "reach" and model.goal is None:
+        raise ValueError(f"objective='reach' needs a goal; the model {model.name!r} has none")
+    taken = set(inspect.signature(solve).parameters) - {"abst", "gamma", "objective",
+                                                        "progress"}
+    unknown = set(solve_options or {}) - taken
+    if unknown:
+        raise TypeError(f"solve_options takes {', '.join(sorted(taken))}; got "
+                        f"{', '.join(sorted(unknown))}")
+    if start is not None:
+        if not isinstance(start, (tuple, list)) or len(start) != 2:
+            raise ValueError(f"start must be a box (lo, hi), got {start!r}")
+        start = region_box(*start, *model.state_bounds)
+    base = Grid(*model.state_bounds, cells, build.get("widths"))
+    if base.size > budget:
+        raise ValueError(f"refine={budget:,} leaves is fewer than the {base.size:,} cells of "
+                         f"the grid it starts from")
+    return budget, start
 
 
 def _round(abst: Abstraction, sol: Solution, start: tuple | None, budget: int,

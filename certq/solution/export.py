@@ -76,8 +76,11 @@ def _grid_cell(grid, x: ca.MX) -> tuple[ca.MX, ca.MX]:
 
 def _lookup(name: str, values: np.ndarray, at: ca.MX) -> ca.MX:
     """values[at] for an integer-valued ``at``: a linear interpolant at its integer knots."""
+    values = np.asarray(values, float).reshape(-1)
+    if values.size == 1:  # an interpolant needs two knots: a constant over [0, 1]
+        values = np.repeat(values, 2)
     knots = [np.arange(values.size, dtype=float)]
-    return ca.interpolant(name, "linear", knots, np.asarray(values, float).tolist())(at)
+    return ca.interpolant(name, "linear", knots, values.tolist())(at)
 
 
 def _task_function(controller, name: str) -> ca.Function:
