@@ -173,7 +173,8 @@ class Abstraction:
         return h.hexdigest()[:20]
 
     def __repr__(self) -> str:
-        return (f"Abstraction({self.model.name!r}, cells={self.grid.describe()!r}, "
+        cells = self.grid.shape if isinstance(self.grid, Grid) else self.grid.describe()
+        return (f"Abstraction({self.model.name!r}, cells={cells!r}, "
                 f"inputs={self.n_inputs}, method={self.method!r}, "
                 f"transitions={self.n_transitions}, {self.nbytes / 2**20:.1f} MiB)")
 
