@@ -86,11 +86,12 @@ of every round), one process, one thread.
 {table(rows)}
 
 The partition certifies {ratio:.2f} times the uniform grid's share; the target, at least
-twice, is **{verdict}**. Almost all of either share is the goal's own cells: one step of 0.02 s
-moves a state by less than a cell along x, so nearly every successor set outside the goal
-holds its own leaf, and the worst case may stay there. Refining such a leaf makes it smaller
-and the step no longer, so the boundary rule gains little here; `DEFAULTS` therefore take five
-steps a transition (and catch the pole rather than stop the cart).
+twice, is **{verdict}**. One step of 0.02 s moves a state by less than a cell along x, so
+outside the goal nearly every successor set of the uniform grid holds its own cell, and the
+worst case may stay there: its share is little more than the goal's own cells. The refinement
+splits the leaves partly in the goal and the losing leaves next to won ones, the pole's axes
+first (they come first in the state), without balancing the flow (the won successors need no
+finer leaves). `DEFAULTS` take five steps a transition and catch the pole instead.
 """
 
 

@@ -152,6 +152,6 @@ def _round(abst: Abstraction, sol: Solution, start: tuple | None, budget: int,
     with np.errstate(invalid="ignore"):
         gap = np.where(high == low, 0.0, high - low)
     chosen, axes = rules.pick(abst, candidates, np.nan_to_num(gap, nan=np.inf),
-                              budget - part.size)
+                              budget - part.size, balance=start_steps is not None)
     return chosen, axes, Round(part.size, abst.n_transitions, part.share(winning), start_steps,
                                0, time.process_time() - t0, built)

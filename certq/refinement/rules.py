@@ -12,11 +12,14 @@ The rule, in order:
    input, largest first (ties by id), and as many are taken as the leaf budget allows.
 3. **Along the coarsest axis.** A leaf is split along the axis it has been split least often
    along (ties: the first such axis).
-4. **Flow balance.** A successor leaf (of any pair of a split leaf) that would stay coarser
-   than that leaf along some axis is split too, along that axis, for a few passes. Without it
-   a fine leaf whose successor box reaches a coarse neighbour inherits that neighbour's worst
-   case: on the mountain car, refining the tube alone did worse than uniform grids; with the
-   balance it does better (docs/abstraction.md, "Adaptive partitions").
+4. **Flow balance, along a tube.** A successor leaf (of any pair of a split leaf) that would
+   stay coarser than that leaf along some axis is split too, along that axis, for a few
+   passes. Without it a fine leaf whose successor box reaches a coarse neighbour inherits that
+   neighbour's worst case: on the mountain car, refining the tube alone did worse than
+   uniform grids, and with the balance better (docs/abstraction.md, "Adaptive partitions").
+   At the winning set's boundary the successors that matter are won already, coarse or not:
+   there the balance only spends leaves (the cart-pole certified 1.9 times the uniform grid's
+   share with it, 5.5 times without), so it is left out.
 
 Every step is an array operation over the leaves or the transitions.
 """
@@ -115,19 +118,20 @@ def balanced(abst: Abstraction, leaves: np.ndarray, axes: np.ndarray,
     return out, np.concatenate(out_axes), origin[out]
 
 
-def pick(abst: Abstraction, candidates: np.ndarray, gap: np.ndarray,
-         room: int) -> tuple[np.ndarray, np.ndarray]:
+def pick(abst: Abstraction, candidates: np.ndarray, gap: np.ndarray, room: int,
+         balance: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """The leaves to split this round and their axes: the candidates of largest gap first,
-    balanced along the flow, at most ``room`` (each split adds one leaf). Where the balance
-    of all of them overflows the room, the first candidates are kept with their balance, as
-    many as fit; where even the first one's overflows it, its balance is cut to the room, the
-    passes nearest the candidate kept."""
+    with ``balance`` balanced along the flow, at most ``room`` (each split adds one leaf).
+    Where the balance of all of them overflows the room, the first candidates are kept with
+    their balance, as many as fit; where even the first one's overflows it, its balance is cut
+    to the room, the passes nearest the candidate kept."""
     candidates = candidates[np.argsort(-gap[candidates], kind="stable")]
     candidates = candidates[abst.grid.can_split(candidates, split_axes(abst.grid, candidates))]
     chosen = candidates[:max(0, min(candidates.size, room))]
     if not chosen.size:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    leaves, axes, origin = balanced(abst, chosen, split_axes(abst.grid, chosen))
+    leaves, axes, origin = balanced(abst, chosen, split_axes(abst.grid, chosen),
+                                    BALANCE_PASSES if balance else 0)
     if leaves.size > room:
         cut = np.sort(origin)[room]  # the candidates before it fit with their balance
         keep = origin < cut
