@@ -88,7 +88,7 @@ of every round), one process, one thread.
 The partition certifies {ratio:.2f} times the uniform grid's share; the target, at least
 twice, is **{verdict}**. One step of 0.02 s moves a state by less than a cell along x, so
 outside the goal nearly every successor set of the uniform grid holds its own cell, and the
-worst case may stay there: its share is little more than the goal's own cells. The refinement
+worst case may stay there: two thirds of its share are the cells inside the goal. The refinement
 splits the leaves partly in the goal and the losing leaves next to won ones, the pole's axes
 first (they come first in the state), without balancing the flow (the won successors need no
 finer leaves). `DEFAULTS` take five steps a transition and catch the pole instead.
@@ -102,25 +102,29 @@ def scots_vehicle() -> tuple[str, str]:
     budget = SCOTS_CELLS // 3
     scale = (budget / SCOTS_CELLS) ** (1 / 3)
     third = [max(2, int(c * scale)) for c in CELLS]
-    rows = [uniform(model, list(CELLS), INPUT_VALUES), uniform(model, third, INPUT_VALUES),
+    half_headings = [CELLS[0], CELLS[1], (CELLS[2] + 1) // 2]
+    rows = [uniform(model, list(CELLS), INPUT_VALUES),
+            uniform(model, half_headings, INPUT_VALUES), uniform(model, third, INPUT_VALUES),
             refined(model, [26, 26, 18], budget, INPUT_VALUES)]
     target = SCOTS_WINNING / SCOTS_CELLS  # SCOTS's cells are equal: their share of the box
-    verdict = "met" if rows[2]["share"] >= target else "not met"
+    verdict = "met" if rows[3]["share"] >= target else "not met"
     return "refine_vehicle", f"""## SCOTS's vehicle on an adaptive partition
 
 `OMP_NUM_THREADS=1 PYTHONPATH=. python benchmarks/refine_compare.py scots_vehicle --write`:
-SCOTS's grid (51 x 51 x 35, 91,035 cells), a uniform grid of about a third of its cells, and a
-partition refined by `certq.refine` from 26 x 26 x 18 cells to at most {budget:,} leaves (a
-third of SCOTS's cells) at the winning set's boundary; 49 input values. CPU seconds of build
-and solve (for the partition, of every round), one process, one thread.
+SCOTS's grid (51 x 51 x 35, 91,035 cells), the same with half the headings, a uniform grid of
+about a third of its cells, and a partition refined by `certq.refine` from 26 x 26 x 18 cells
+to at most {budget:,} leaves (a third of SCOTS's cells) at the winning set's boundary; 49
+input values. CPU seconds of build and solve (for the partition, of every round), one
+process, one thread.
 
 {table(rows)}
 
 SCOTS's 48,018 winning cells cover {100 * target:.2f}% of the box. The partition's winning
-leaves cover {100 * rows[2]['share']:.2f}%: the target is **{verdict}**. The vehicle needs
-SCOTS's resolution nearly everywhere it wins: halving the headings alone (51 x 51 x 18) leaves
-0.3% of the box won, and a uniform grid of a third of the cells wins almost nothing, so a
-third of the leaves cannot cover that volume with leaves the size of SCOTS's cells or larger.
+leaves cover {100 * rows[3]['share']:.2f}%: the target is **{verdict}**. The vehicle needs
+SCOTS's resolution nearly everywhere it wins: halving the headings alone leaves
+{100 * rows[1]['share']:.2f}% of the box won, and a uniform grid of a third of the cells
+{100 * rows[2]['share']:.2f}%, so a third of the leaves cannot cover that volume with leaves
+the size of SCOTS's cells or larger.
 """
 
 
