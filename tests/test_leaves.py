@@ -144,3 +144,19 @@ def test_the_rate_of_grid_rows_is_measured_once_per_model_and_enclosure():
     assert np.isfinite(rate) and rate > 0
     assert leaves_module.dense(model, base, inputs, "jacobian") == rate  # kept, not re-timed
     assert ("jacobian", 3) in leaves_module._DENSE[model]
+
+
+def test_leaves_finer_than_any_grid_certq_builds_are_enclosed_alone(monkeypatch):
+    """A leaf split 24 times along each axis of a 100 x 100 base is a cell of a grid of 2.8e17
+    cells, beyond MAX_CELLS: it is enclosed in a slab of leaves, as sound as the others."""
+    model = MODELS["van_der_pol"]()
+    part = Partition.uniform(Grid(*model.state_bounds, [100, 100]))
+    for step in range(48):
+        part = part.split([part.size - 1], step % 2)  # the last leaf, ever smaller
+    inputs = InputSet(*model.input_bounds, values=THREE)
+    monkeypatch.setattr(leaves_module, "dense", lambda *args: 1e9)  # rows wherever they may
+    by_rows = abstract_leaves(model, part, inputs)
+    monkeypatch.setattr(leaves_module, "dense", lambda *args: 0.0)
+    alone = abstract_leaves(model, part, inputs)
+    assert np.array_equal(by_rows.indices, alone.indices)
+    assert np.array_equal(by_rows.g_low, alone.g_low)

@@ -7,6 +7,7 @@ abstraction, entry for entry (tests/test_leaves.py).
 
 from __future__ import annotations
 
+import math
 import time
 import weakref
 from dataclasses import dataclass
@@ -16,7 +17,7 @@ import numpy as np
 
 from certq.abstraction.csr import concat_ranges, index_type
 from certq.abstraction.enclosures import METHODS, reward_bounds, successor_boxes
-from certq.abstraction.grid import Grid, InputSet, box_inside, box_meets
+from certq.abstraction.grid import MAX_CELLS, Grid, InputSet, box_inside, box_meets
 from certq.abstraction.partition import Partition
 from certq.abstraction.relation import Abstraction
 from certq.abstraction.slab import Slab
@@ -214,8 +215,11 @@ def _grid_rows(partition: Partition, leaves: np.ndarray, k: int,
     kinds, kind = np.unique(levels, axis=0, return_inverse=True)
     base = partition.base
     for j, level in enumerate(kinds):
+        counts = [int(c) << int(lv) for c, lv in zip(base.shape, level)]
+        if math.prod(counts) > MAX_CELLS:  # a grid of no use, and refused: leaves alone
+            continue
         at = np.flatnonzero(kind.reshape(-1) == j)
-        grid = Grid(base.lo, base.hi, np.asarray(base.shape, np.int64) << level)
+        grid = Grid(base.lo, base.hi, counts)
         row = grid.size // grid.shape[0]
         rows, held = np.unique(index[at, 0], return_counts=True)
         dense = rows[held * rate >= 2 * row]  # twice as cheap, for the copies
