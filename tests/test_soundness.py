@@ -432,8 +432,10 @@ def run_leaves(name: str, method: str, leaves: int, budget: int, seed: int) -> N
 
 
 @pytest.mark.parametrize("method", ["jacobian", "interval"])
-@pytest.mark.parametrize("name", ["mountain_car_gym", "van_der_pol", "scots_vehicle"])
+@pytest.mark.parametrize("name", ["mountain_car_gym", "van_der_pol", "mountain_car"])
 def test_sampled_transitions_are_successors_on_partitions(name: str, method: str) -> None:
+    """Three cheap models (a cold kernel cache compiles the vehicle's leaf tapes for over a
+    minute); the slow sweep below runs every bundled model."""
     run_leaves(name, method, FAST_LEAVES, FAST_SAMPLES // 4, seed=3)
 
 
