@@ -402,7 +402,7 @@ def sample_leaves(abst: Abstraction, n: int, rng: np.random.Generator
     Xv = np.unique(np.where(corners[None], hi[:, None], lo[:, None]).reshape(-1, part.dim),
                    axis=0)
     n_vertex = int(n * VERTEX_SHARE)
-    depth = part.levels[part.leaf_nodes].sum(axis=1)
+    depth = part.depths
     live = ~abst.terminal
     by_depth = [np.flatnonzero(live & (depth == d)) for d in np.unique(depth[live])]
     drawn = np.concatenate([rng.choice(ids, (n - n_vertex) // len(by_depth))

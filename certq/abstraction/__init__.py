@@ -20,11 +20,11 @@ from certq.abstraction.grid import GOAL, OUTSIDE, Grid, InputSet
 from certq.abstraction.labels import CellLabels, label_cells
 from certq.abstraction.leaves import abstract_leaves, split_abstraction
 from certq.abstraction.partition import Partition
-from certq.abstraction.csr import c_relation, concat_ranges, index_type
+from certq.abstraction.csr import c_relation, concat_ranges, index_type, pair_ids
 from certq.abstraction.relation import Abstraction, Piece
 from certq.abstraction.reverse import Reverse
 
 __all__ = ["BASELINE_METHODS", "GOAL", "METHODS", "OUTSIDE", "Abstraction", "Builder",
            "CellLabels", "Grid", "InputSet", "Partition", "Piece", "Reverse", "abstract",
            "abstract_leaves", "c_relation",
-           "concat_ranges", "index_type", "label_cells", "split_abstraction"]
+           "concat_ranges", "index_type", "label_cells", "pair_ids", "split_abstraction"]

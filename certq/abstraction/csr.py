@@ -1,5 +1,6 @@
 """The CSR helpers the stages reading the relation share: rows of several pairs at once, the
-dtype of the row pointers, and the three arguments the C kernels take for a relation."""
+dtype of the row pointers, the rows of cells, and the three arguments the C kernels take for
+a relation."""
 
 from __future__ import annotations
 
@@ -22,6 +23,11 @@ def concat_ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
     of CSR rows, in one array operation."""
     first = np.cumsum(counts) - counts
     return np.repeat(starts - first, counts) + np.arange(int(np.sum(counts)))
+
+
+def pair_ids(cells: np.ndarray, n_inputs: int) -> np.ndarray:
+    """The pair ids (rows) of cells, pair p = cell * n_inputs + input, cell by cell."""
+    return (np.asarray(cells, np.int64)[:, None] * n_inputs + np.arange(n_inputs)).reshape(-1)
 
 
 def index_type(total: int) -> type:

@@ -98,8 +98,8 @@ class Grid:
         self.widths = (self.hi - self.lo) / self.counts
 
     def describe(self) -> str:
-        """How a report names the grid: its cells per dimension."""
-        return " x ".join(map(str, self.shape))
+        """How a report names the grid: "400 x 400 cells"."""
+        return " x ".join(map(str, self.shape)) + " cells"
 
     def share(self, mask: np.ndarray) -> float:
         """The share of the state box's volume in the cells of ``mask`` (n_cells,) bool."""

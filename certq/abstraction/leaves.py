@@ -15,7 +15,7 @@ from typing import Iterator
 
 import numpy as np
 
-from certq.abstraction.csr import concat_ranges, index_type
+from certq.abstraction.csr import concat_ranges, index_type, pair_ids
 from certq.abstraction.enclosures import METHODS, reward_bounds, successor_boxes
 from certq.abstraction.grid import MAX_CELLS, Grid, InputSet, box_inside, box_meets
 from certq.abstraction.partition import Partition
@@ -82,18 +82,18 @@ def split_abstraction(abst: Abstraction, leaves: object, axes: object) -> Abstra
     built = _leaves(abst.model, new, abst.inputs, abst.method, todo,
                     [f[todo] for f in flags])
     copied = np.flatnonzero(~again)
-    old_pairs = _pairs(kept[copied], k)
+    old_pairs = pair_ids(kept[copied], k)
     new_counts = np.zeros(new.size * k, np.int64)
-    new_counts[_pairs(copied, k)] = counts[old_pairs]
-    new_counts[_pairs(todo, k)] = built[0]
+    new_counts[pair_ids(copied, k)] = counts[old_pairs]
+    new_counts[pair_ids(todo, k)] = built[0]
     indptr = np.zeros(new_counts.size + 1, index_type(int(new_counts.sum())))
     np.cumsum(new_counts, out=indptr[1:])
     indices = np.empty(int(indptr[-1]), np.int32)
     starts = indptr[:-1].astype(np.int64)
     source = concat_ranges(abst.indptr[old_pairs].astype(np.int64), counts[old_pairs])
-    indices[concat_ranges(starts[_pairs(copied, k)], counts[old_pairs])] = \
+    indices[concat_ranges(starts[pair_ids(copied, k)], counts[old_pairs])] = \
         renumber[abst.indices[source]]
-    indices[concat_ranges(starts[_pairs(todo, k)], built[0])] = built[1]
+    indices[concat_ranges(starts[pair_ids(todo, k)], built[0])] = built[1]
     g_low, g_high = np.empty((new.size, k)), np.empty((new.size, k))
     g_low[copied], g_high[copied] = abst.g_low[kept[copied]], abst.g_high[kept[copied]]
     g_low[todo], g_high[todo] = built[2], built[3]
@@ -103,11 +103,6 @@ def split_abstraction(abst: Abstraction, leaves: object, axes: object) -> Abstra
 
 
 _FLAGS = ("goal_inside", "goal_meets", "avoid_inside", "avoid_meets")
-
-
-def _pairs(leaves: np.ndarray, k: int) -> np.ndarray:
-    """The pair ids of leaves, k inputs each, leaf by leaf."""
-    return (leaves[:, None] * k + np.arange(k)).reshape(-1)
 
 
 def _leaves(model: Model, partition: Partition, inputs: InputSet, enclosure: str,
@@ -153,7 +148,7 @@ class _Boxes:
         g_lo, g_hi = reward_bounds(model, rows, inputs)
         lo, hi, undefined = successor_boxes(model, rows, inputs, enclosure, None)
         k = inputs.size
-        pairs, into = _pairs(cells, k), _pairs(where, k)
+        pairs, into = pair_ids(cells, k), pair_ids(where, k)
         for axis, (a, b) in enumerate(zip(lo, hi)):
             self.lo[into, axis] = a.reshape(-1)[pairs]
             self.hi[into, axis] = b.reshape(-1)[pairs]

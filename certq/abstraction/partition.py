@@ -26,7 +26,7 @@ import numpy as np
 from certq import native
 from certq.abstraction.csr import concat_ranges
 from certq.abstraction.grid import MAX_CELLS, OUTSIDE, Grid, exact_edges
-from certq.inclusion import up
+from certq.abstraction.slab import Slab
 
 MAX_LEVEL = 40
 """Splits of one base cell along one axis at most; the refined grids stop at MAX_CELLS cells an
@@ -78,10 +78,15 @@ class Partition:
     def hi(self) -> np.ndarray:
         return self.base.hi
 
+    @cached_property
+    def depths(self) -> np.ndarray:
+        """Per leaf, the splits of its base cell on the way to it (the sum of its levels)."""
+        return self.levels[self.leaf_nodes].sum(axis=1, dtype=np.int64)
+
     @property
     def depth(self) -> int:
         """The most splits of one base cell on the way to a leaf (0 for the base grid)."""
-        return int(self.levels[self.leaf_nodes].sum(axis=1).max(initial=0))
+        return int(self.depths.max(initial=0))
 
     def describe(self) -> str:
         """How a report names the partition: its leaves and its base grid."""
@@ -90,7 +95,7 @@ class Partition:
     def share(self, mask: np.ndarray) -> float:
         """The share of the state box's volume in the leaves of ``mask`` (size,) bool: a leaf
         of levels l is 2^-(sum l) of its base cell."""
-        depth = self.levels[self.leaf_nodes[np.asarray(mask, bool)]].sum(axis=1)
+        depth = self.depths[np.asarray(mask, bool)]
         return float(np.sum(np.exp2(-depth.astype(float)))) / self.base.size
 
     def layout(self) -> dict:
@@ -110,37 +115,10 @@ class Partition:
     @classmethod
     def from_arrays(cls, base: Grid, arrays: dict) -> Partition:
         """The partition of :meth:`arrays` over ``base``; ValueError where they do not form a
-        split tree of it (each half one level finer than its node along the node's axis,
-        within MAX_LEVEL and MAX_CELLS)."""
+        split tree of it (:func:`_is_split_tree`)."""
         axis, levels, index, child = (np.asarray(arrays[k]) for k in
                                       ("axis", "levels", "index", "child"))
-        n, d = base.size, base.dim
-        root = cls.uniform(base)
-        inner = np.flatnonzero(axis >= 0) if axis.ndim == 1 else np.zeros(0, np.int64)
-        ok = (axis.ndim == 1 and axis.size >= n and levels.shape == (axis.size, d)
-              and index.shape == (axis.size, d) and child.shape == axis.shape
-              and np.all(axis < d) and np.array_equal(levels[:n], root.levels)
-              and np.array_equal(index[:n], root.index))
-        if ok and inner.size:
-            c = child[inner].astype(np.int64)
-            ok = bool(np.all((c >= n) & (c + 1 < axis.size)) and np.array_equal(
-                np.sort(np.concatenate([c, c + 1])), np.arange(n, axis.size)))
-            if ok:
-                k = axis[inner].astype(np.int64)
-                for half in (0, 1):
-                    step = np.zeros((inner.size, d), np.int64)
-                    step[np.arange(inner.size), k] = 1
-                    want_level = levels[inner].astype(np.int64) + step
-                    want_index = index[inner].astype(np.int64) * (1 + step) + half * step
-                    ok &= np.array_equal(levels[c + half], want_level) and \
-                        np.array_equal(index[c + half], want_index)
-        elif ok:
-            ok = axis.size == n
-        if ok:  # within the limits split() keeps, where the refined edges' enclosures hold
-            finest = levels.astype(np.int64).max(axis=0, initial=0)
-            ok = bool(np.all(finest <= MAX_LEVEL) and
-                      np.all(np.asarray(base.shape, np.int64) << finest <= MAX_CELLS))
-        if not ok:
+        if not _is_split_tree(base, axis, levels, index, child):
             raise ValueError("the arrays are not a split tree of the base grid")
         return cls(base, axis.astype(np.int8), levels.astype(np.uint8),
                    index.astype(np.int64), child.astype(np.int64))
@@ -188,14 +166,7 @@ class Partition:
         """Per axis, each leaf's half-width about its centre, rounded up (as
         :attr:`Grid.half_widths`: every point of a leaf is within it of the centre)."""
         lo, hi = self.bounds(np.arange(self.size))
-        centre = (lo + hi) / 2
-        return [up(np.maximum(centre[:, k] - lo[:, k], hi[:, k] - centre[:, k]))
-                for k in range(self.dim)]
-
-    def centres(self, leaves: object) -> np.ndarray:
-        """The leaves' centres (N, dim), the points a controller is simulated from."""
-        lo, hi = self.bounds(leaves)
-        return (lo + hi) / 2
+        return list(Slab.of_leaves(lo, hi, slice(0, self.size)).half_widths[0].T)
 
     def cells_where(self, box: tuple, test, exact: bool = False,
                     leaves: np.ndarray | None = None) -> np.ndarray:
@@ -348,6 +319,35 @@ class Partition:
         levels[halves, k] += 1
         index[halves, k] = 2 * index[halves, k] + np.tile([0, 1], m)
         return Partition(self.base, axis, levels, index, child)
+
+
+def _is_split_tree(base: Grid, axis: np.ndarray, levels: np.ndarray, index: np.ndarray,
+                   child: np.ndarray) -> bool:
+    """Whether the node arrays are a split tree of ``base``: its cells first, as
+    :meth:`Partition.uniform` makes them; every other node the half of exactly one split node,
+    one level finer along that node's axis; the levels within MAX_LEVEL and MAX_CELLS, the
+    limits :meth:`Partition.split` keeps."""
+    n, d = base.size, base.dim
+    root = Partition.uniform(base)
+    if not (axis.ndim == 1 and axis.size >= n and levels.shape == (axis.size, d)
+            and index.shape == (axis.size, d) and child.shape == axis.shape
+            and np.all(axis < d) and np.array_equal(levels[:n], root.levels)
+            and np.array_equal(index[:n], root.index)):
+        return False
+    finest = levels.astype(np.int64).max(axis=0, initial=0)
+    if np.any(finest > MAX_LEVEL) or np.any(np.asarray(base.shape, np.int64) << finest
+                                            > MAX_CELLS):
+        return False
+    inner = np.flatnonzero(axis >= 0)
+    c = child[inner].astype(np.int64)
+    if not (np.all((c >= n) & (c + 1 < axis.size)) and np.array_equal(
+            np.sort(np.concatenate([c, c + 1])), np.arange(n, axis.size))):
+        return False
+    step = np.zeros((inner.size, d), np.int64)
+    step[np.arange(inner.size), axis[inner].astype(np.int64)] = 1
+    return all(np.array_equal(levels[c + half], levels[inner].astype(np.int64) + step) and
+               np.array_equal(index[c + half], index[inner].astype(np.int64) * (1 + step)
+                              + half * step) for half in (0, 1))
 
 
 def _ids(ids: object, n: int) -> np.ndarray:

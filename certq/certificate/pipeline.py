@@ -108,7 +108,7 @@ def certify(model: Model, *, cells: object = None, widths: object = None, inputs
     _check_solver_options(solver, solver_options)
     bar = progress if progress is not None else (lambda label: None)
     if refine is not None:
-        _check_refine(refine, solver, horizon, enclosure)
+        _check_refine(refine, solver, horizon)
     timings: dict[str, float] = {}
     grid = (cells, widths, inputs, input_widths, input_values)
     abst, sol, rounds = _tables_of(model, grid, refine, dict(
@@ -205,15 +205,13 @@ def _abstract(model: Model, cells: object, widths: object, inputs: object,
                     input_values=input_values, enclosure=enclosure, progress=progress)
 
 
-def _check_refine(refine: object, solver: str, horizon: int | None, enclosure: str) -> None:
-    """What ``refine=`` asks of certify's other arguments, checked before any work."""
+def _check_refine(refine: object, solver: str, horizon: int | None) -> None:
+    """What ``refine=`` asks of certify's other arguments, checked before any work (the
+    refinement checks its own, the enclosure among them, before it builds)."""
     check_count(refine, "refine", 1)
     if solver != "vi" or horizon is not None:
         raise ValueError("refine= solves each round with certq.solve: it needs solver='vi' "
                          "and no horizon")
-    if enclosure == "lipschitz":
-        raise ValueError("refine= needs an enclosure bounded per leaf; 'lipschitz' bounds its "
-                         "constants over the whole grid (use 'jacobian')")
 
 
 def _refine(model: Model, grid: tuple, options: dict) -> Refinement:

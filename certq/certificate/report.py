@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from certq.abstraction import Abstraction, Grid, Partition
+from certq.abstraction import Abstraction, Partition
 from certq.certificate.guarantees import GapProfile, half_widths
 from certq.certificate.reach import region_steps
 from certq.model import Model
@@ -112,7 +112,7 @@ class Certificate:
         inputs = (f"{a.n_inputs} input values" if a.inputs.is_finite_set
                   else f"{a.n_inputs} input cells")
         lines = [f"certq certificate for {self.model.name!r}",
-                 f"  abstraction: {_cells(a)}, {inputs}, method {a.method!r}, "
+                 f"  abstraction: {a.grid.describe()}, {inputs}, method {a.method!r}, "
                  f"{a.n_transitions:,} transitions",
                  f"  tables: solver {s.solver!r}, {s.iterations} iterations, gamma = {self.gamma}"
                  + (f", horizon N = {self.horizon}" if self.horizon is not None else ""),
@@ -218,9 +218,8 @@ class Certificate:
                 marked=[(a.goal_inside, GOAL_COLOUR, "in the goal")] if nothing else (),
                 note=NOTHING_CERTIFIED if nothing else None))
         if isinstance(a.grid, Partition):
-            depth = a.grid.levels[a.grid.leaf_nodes].sum(axis=1)
             written.append(plots.plot_cell_map(
-                a, depth, out / "leaves.png",
+                a, a.grid.depths, out / "leaves.png",
                 f"{name}: {a.grid.describe()}, by their splits", "splits of the base cell",
                 cmap="cividis"))
         return written
@@ -299,12 +298,6 @@ class Certificate:
 
 def _finite_max(values: np.ndarray) -> float:
     return float(np.max(values)) if values.size else 0.0
-
-
-def _cells(abst: Abstraction) -> str:
-    """The cells in words: "400 x 400 cells", or a partition's leaves over its base grid."""
-    grid = abst.grid
-    return f"{grid.describe()} cells" if isinstance(grid, Grid) else grid.describe()
 
 
 def _bullet(text: str) -> str:

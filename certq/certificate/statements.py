@@ -205,7 +205,8 @@ def _safe_start(c: Certificate) -> list[Statement]:
     lo, hi = c.start
     if c.solution.winning[region_cells(c.abstraction, lo, hi)].all():
         return _condition(f"Every start state in [{lo}, {hi}] is kept safe forever.")
-    return _condition(f"Some cell holding a point of the start box [{lo}, {hi}] is not certified safe.")
+    return _condition(f"Some cell holding a point of the start box [{lo}, {hi}] is not "
+                      f"certified safe.")
 
 
 def _apriori(c: Certificate) -> list[Statement]:

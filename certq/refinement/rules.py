@@ -28,20 +28,25 @@ from __future__ import annotations
 
 import numpy as np
 
-from certq.abstraction import Abstraction, Partition, concat_ranges
+from certq.abstraction import Abstraction, Partition, concat_ranges, pair_ids
 
 BALANCE_PASSES = 8
 """Passes of the flow balance: each adds the successors that would stay coarser than a leaf
 split in the pass before."""
 
 
-def successors_of(abst: Abstraction, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(owner, successor leaf) for every leaf successor of ``pairs``: owner indexes ``pairs``;
-    the pseudo-successors OUTSIDE and GOAL are left out."""
+def entries(abst: Abstraction, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(owner, successor id) for every stored successor of ``pairs``, OUTSIDE and GOAL
+    (``n_cells`` and ``n_cells + 1``) included: owner indexes ``pairs``."""
     lo = abst.indptr[pairs].astype(np.int64)
     n = abst.indptr[pairs + 1].astype(np.int64) - lo
-    succ = abst.indices[concat_ranges(lo, n)].astype(np.int64)
-    owner = np.repeat(np.arange(pairs.size), n)
+    return np.repeat(np.arange(pairs.size), n), \
+        abst.indices[concat_ranges(lo, n)].astype(np.int64)
+
+
+def successors_of(abst: Abstraction, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`entries` without the pseudo-successors OUTSIDE and GOAL."""
+    owner, succ = entries(abst, pairs)
     real = succ < abst.n_cells
     return owner[real], succ[real]
 
@@ -64,13 +69,9 @@ def boundary(abst: Abstraction, winning: np.ndarray) -> np.ndarray:
     the live leaves partly in the goal (the goal's own boundary, where a finer partition makes
     leaves inside it)."""
     losing = np.flatnonzero(~winning & ~abst.terminal)
-    k = abst.n_inputs
-    pairs = (losing[:, None] * k + np.arange(k)).reshape(-1)
-    lo = abst.indptr[pairs].astype(np.int64)
-    n = abst.indptr[pairs + 1].astype(np.int64) - lo
-    succ = abst.indices[concat_ranges(lo, n)].astype(np.int64)
+    owner, succ = entries(abst, pair_ids(losing, abst.n_inputs))
     good = np.append(winning, [False, True])[succ]  # OUTSIDE never, GOAL always
-    owner = np.repeat(np.arange(pairs.size) // k, n)
+    owner //= abst.n_inputs
     partly = np.flatnonzero(abst.goal_meets & ~abst.terminal & ~winning)
     return np.union1d(losing[owner[good]], partly)
 
@@ -94,7 +95,7 @@ def balanced(abst: Abstraction, leaves: np.ndarray, axes: np.ndarray,
     out_leaves, out_axes, front = [leaves], [axes], leaves
     k = abst.n_inputs
     for _ in range(passes):
-        owner, succ = successors_of(abst, (front[:, None] * k + np.arange(k)).reshape(-1))
+        owner, succ = successors_of(abst, pair_ids(front, k))
         owner = front[owner // k]
         keep = (origin[succ] < 0) & ~abst.terminal[succ]
         owner, succ = owner[keep], succ[keep]

@@ -27,7 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from certq._checks import Progress
-from certq.abstraction import Abstraction, Reverse, concat_ranges
+from certq.abstraction import Abstraction, Reverse, concat_ranges, pair_ids
 from certq.inclusion import down, up
 from certq.solution import Backup, Solution, max_change, solve_kernel
 
@@ -241,7 +241,7 @@ def game_residuals(backup: Backup, cost: float, value: np.ndarray,
         high_t = up(cost + up(gamma * before))
     abst = backup.abstraction
     cells = np.flatnonzero(abst.terminal)
-    pairs = (cells[:, None] * abst.n_inputs + np.arange(abst.n_inputs)).reshape(-1)
+    pairs = pair_ids(cells, abst.n_inputs)
     low, high = backup.targets(pairs, v_low, v_high)
     ring = bool((abst.avoid_meets & ~abst.terminal).any())
     low_got = [low, low_t[seen_low[1]], np.minimum(never, low_t[-1:]) if ring else []]
